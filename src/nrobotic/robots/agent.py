@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import substring
@@ -58,7 +59,15 @@ from nrobotic.platform.mapservice import GlobalMap, world_from_map
 from nrobotic.robots.estimate import ObjectEstimator
 from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
-from nrobotic.robots.movers import Disc, Escape, MoverTracks, escape, nominal_gap
+from nrobotic.robots.movers import (
+    Disc,
+    Escape,
+    MoverTracks,
+    Sighting,
+    escape,
+    nominal_gap,
+    return_covariances,
+)
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
 
 Array = npt.NDArray[np.float64]
@@ -92,7 +101,7 @@ class AgentOptions(BaseModel):
         default=1.8, ge=0, description="extent added to a moving object's seen face, metres"
     )
     mover_speed: float = Field(
-        default=2.0, ge=0, description="least speed assumed for a moving object, m/s"
+        default=3.0, ge=0, description="least speed assumed for a moving object, m/s"
     )
     mover_horizon_s: float = Field(
         default=3.0, ge=0, description="how far ahead a moving object's motion is projected, s"
@@ -194,9 +203,8 @@ class RobotAgent:
         self._objects: list[Polygon] = []
         self.fresh = np.zeros((0, 2))
         self.fresh_steady = np.zeros(0, dtype=bool)
-        self.movers: list[tuple[float, float, float]] = []
-        #: velocity estimate of each mover (same order), m/s
-        self.mover_v: list[Array] = []
+        self._last_hits = np.zeros((0, 2))
+        self.movers: list[Sighting] = []
         self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
         self._escaping = False
         self._left_path = False
@@ -521,11 +529,16 @@ class RobotAgent:
         new = ~self.estimator.explained(hits, discs if discs else None)
         new |= self._nearer_than_map(sweep, pose, discs)
         fresh = hits.points[new]
+        lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
         steady = self.estimator.persistent(fresh, t, min_age_s=0.8, radius_m=0.3)
         self.fresh = fresh
         self.fresh_steady = steady
-        narrow = hits.half_angle[new] <= 0
-        self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, precise=narrow)
+        self._last_hits = hits.points
+        covs = return_covariances(
+            hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
+        )
+        self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
+                                lateral=lateral)
         self._track_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
         return [e.geometry() for e in self.estimator.estimates(t)]
@@ -770,19 +783,13 @@ class RobotAgent:
         return "static" if self.fresh_steady[near].mean() >= 0.7 else "moving"
 
     def _track_movers(self, t: float) -> None:
-        """Match this sweep's movers to the tracks (nearest predicted centre) and fit
-        each track's velocity to its centres over the last second.
+        """Match this sweep's sightings of moving objects to the tracks (Kalman filters
+        of position and velocity, robots/movers.py).
 
         A track not seen again is kept for ``mover_memory_s``, moved on by its velocity,
         so that an object lost for a sweep or two is still kept clear of.
         """
         self.tracks.update(t, self.movers)
-        self.movers = []
-        self.mover_v = []
-        for trk in self.tracks.tracks:
-            c = trk.at(t)
-            self.movers.append((float(c[0]), float(c[1]), trk.radius))
-            self.mover_v.append(trk.velocity.copy())
 
     def _map_scene(self) -> Scene:
         key = (self.map_msg.version, len(self.sensed))
@@ -853,12 +860,19 @@ class RobotAgent:
                     continue  # standing still: the blocking-object rule deals with it
                 grow, grow_s = 0.15, 1e9
             else:
-                # not known yet: assume it comes straight at the robot
+                # not known yet: assume it comes straight at the robot, unless its motion
+                # along the line of sight (which the ranges pin down within a few sweeps,
+                # long before the motion across it) already says it does not approach
                 to_me = self.position - c
                 n = float(np.linalg.norm(to_me))
-                speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                 if n > 1e-9:
-                    vx, vy = float(to_me[0] / n * speed), float(to_me[1] / n * speed)
+                    u = to_me / n
+                    toward = float(trk.velocity @ u)
+                    sigma = math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0))
+                    if toward + sigma < 0.5:
+                        continue
+                    speed = max(self.opts.mover_speed, math.hypot(vx, vy))
+                    vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
                             trk.radius + self.opts.mover_extent, grow, grow_s))
@@ -906,10 +920,22 @@ class RobotAgent:
             Disc(ot.pose.x, ot.pose.y, ot.pose.vx, ot.pose.vy, ot.pose.radius + 0.2, 1.0, 2.0)
             for _, ot in self.live_others()
         ]
+        world = self._free_world()
+        seen = cKDTree(self._last_hits) if len(self._last_hits) else None
+        reach = self.radius + 0.05
+
+        def free(q: Array) -> npt.NDArray[np.bool_]:
+            """Free on the map, and clear of everything the latest sweep saw."""
+            ok = world.points_free(q)
+            if seen is not None:
+                d, _ = seen.query(q, k=1, distance_upper_bound=reach)
+                ok &= ~np.isfinite(d)
+            return ok
+
         out = escape(
-            p, v, pts, discs + robots, self._free_world().points_free, self.radius,
+            p, v, pts, discs, free, self.radius,
             self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
-            horizon_s=max(horizon, 4.0), keep=self._escape_target,
+            horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
         )
         self._escape_target = out.target
         self.last_escape = out
@@ -966,33 +992,41 @@ class RobotAgent:
 
 def _clusters(
     points: Array, link_m: float, moving: npt.NDArray[np.bool_], min_moving: float,
-    precise: npt.NDArray[np.bool_] | None = None,
-) -> list[tuple[float, float, float]]:
+    covs: Array, lateral: Array,
+) -> list[Sighting]:
     """Single-linkage groups of ``points`` of which at least ``min_moving`` are ``moving``,
-    as (centre x, centre y, radius), metres. The centre is that of the group's
-    ``precise`` points (narrow infrared beams) when it has any: a sonar return lies
-    anywhere on its cone's arc, metres to the side at range."""
+    as sightings. Two returns are linked within ``link_m`` plus the larger of their
+    ``lateral`` spreads (a sonar cone's arc at range is metres wide, so one object
+    seen by neighbouring cones gives returns that far apart). The centre is the
+    returns' mean weighted by their information (``covs``): a narrow infrared beam
+    counts far more than a sonar cone across its line of sight."""
     if len(points) == 0 or not moving.any():
         return []
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(points).query_pairs(link_m, output_type="ndarray")
+    reach = link_m + float(lateral.max(initial=0.0))
+    pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
+    if len(pairs):
+        d = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1)
+        pairs = pairs[d <= link_m + np.maximum(lateral[pairs[:, 0]], lateral[pairs[:, 1]])]
     n = len(points)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
+    info = np.linalg.inv(covs)
     out = []
     for lab in np.unique(labels):
         mask = labels == lab
         if moving[mask].mean() < min_moving:
             continue
         g = points[mask]
-        c = g.mean(axis=0)
-        r = float(np.linalg.norm(g - c, axis=1).max()) + 0.3
-        if precise is not None and precise[mask].any():
-            c = g[precise[mask]].mean(axis=0)
-        out.append((float(c[0]), float(c[1]), r))
+        w = info[mask].sum(axis=0)
+        c = np.linalg.solve(w, np.einsum("kij,kj->i", info[mask], g))
+        cov = np.linalg.inv(w / len(g))
+        spread = np.linalg.norm(g - c, axis=1) - 0.5 * lateral[mask]
+        r = max(float(spread.max()), 0.3) + 0.3
+        out.append(Sighting(float(c[0]), float(c[1]), r, cov))
     return out
 
 

@@ -1,20 +1,26 @@
 """Moving objects seen by one robot: tracks over several sweeps, and a way out of theirs.
 
-:class:`MoverTracks` follows groups of fresh returns from sweep to sweep: each track
-keeps the centres it was seen at over the last second and fits its velocity to them
-(least squares), which smooths the large lateral error of a sonar cone at range.
+:class:`MoverTracks` follows groups of fresh returns (:class:`Sighting`) from sweep to
+sweep: each track is a constant-velocity Kalman filter whose measurements carry the
+returns' own covariance (:func:`return_covariances`): a sonar cone's range is sure to
+centimetres but its bearing only to the cone's width, metres to the side at range,
+so the filter learns an object's motion along the line of sight within a few sweeps
+and across it only as the evidence comes. Sightings are matched to tracks by
+Mahalanobis distance, nearest pairs first.
 
 :func:`escape` chooses what the robot does when a moving object's predicted motion
 comes near its own: it rolls out, with the robot's acceleration limit, a set of
 candidate motions (brake, keep to the path, drive to and stop at points around it),
-drops those that leave the free space, and keeps the one whose smallest predicted
-gap to every moving object (and other robot) is largest, preferring the path's
-direction when several keep the full margin.
+drops those that leave the free space, puts first those that keep clear of the other
+robots (whose motion is known far better), and keeps the one whose smallest
+predicted gap to every moving object is largest, preferring the path's direction
+when several keep the full margin.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,79 +30,144 @@ Array = npt.NDArray[np.float64]
 
 #: fastest motion a track is given (a noisy fit over few sweeps can exceed it), m/s
 MAX_SPEED = 8.0
+#: a track's velocity is "known" once its standard deviation is under this, m/s
+KNOWN_SIGMA = 1.0
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """One group of fresh returns in one sweep: a centre, a radius, and the centre's
+    covariance (metres²). A sonar cone's return lies anywhere on its arc, so a group
+    seen by the sonar only is uncertain across the line of sight and sure along it."""
+
+    x: float
+    y: float
+    radius: float
+    cov: Array = field(default_factory=lambda: np.eye(2) * 0.09)
+
+
+def return_covariances(
+    directions: Array, ranges: Array, sigma: Array, half_angle: Array, floor_m: float = 0.05
+) -> Array:
+    """Covariance ``(K, 2, 2)`` of each return's position: ``sigma`` along its ray, and
+    across it the spread of a point uniform on its cone's arc (``range·tan h / √3``)."""
+    d = np.asarray(directions, dtype=float).reshape(-1, 2)
+    n = np.column_stack([-d[:, 1], d[:, 0]])
+    radial = np.maximum(np.asarray(sigma, dtype=float), floor_m)
+    lateral = np.maximum(np.asarray(ranges) * np.tan(np.asarray(half_angle)) / math.sqrt(3.0),
+                         floor_m)
+    cov: Array = (radial[:, None, None] ** 2 * d[:, :, None] * d[:, None, :]
+                  + lateral[:, None, None] ** 2 * n[:, :, None] * n[:, None, :])
+    return cov
 
 
 @dataclass
 class Track:
-    """One moving object as this robot saw it."""
+    """One moving object as this robot saw it: a constant-velocity Kalman filter over
+    the centres of its sightings (state x, y, vx, vy; covariance ``cov``)."""
 
     radius: float
-    history: list[tuple[float, float, float]] = field(default_factory=list)  # (t, x, y)
-    velocity: Array = field(default_factory=lambda: np.zeros(2))
-    known: bool = False  # the velocity comes from enough sightings
+    state: Array
+    cov: Array
+    t: float  # time of the state, s
+    last_seen: float
+    hits: int = 1
 
     @property
-    def last_seen(self) -> float:
-        return self.history[-1][0]
+    def velocity(self) -> Array:
+        return self.state[2:].copy()
+
+    @property
+    def known(self) -> bool:
+        """The velocity is known to about ``KNOWN_SIGMA`` m/s."""
+        return self.hits >= 3 and float(np.linalg.eigvalsh(self.cov[2:, 2:])[-1]) \
+            <= KNOWN_SIGMA**2
 
     def at(self, t: float) -> Array:
-        lt, lx, ly = self.history[-1]
-        return np.array([lx, ly]) + self.velocity * (t - lt)
+        return self.state[:2] + self.state[2:] * (t - self.t)
 
-    def fit(self, window_s: float) -> None:
-        t_end = self.history[-1][0]
-        self.history = [h for h in self.history if t_end - h[0] <= window_s]
-        h = np.asarray(self.history, dtype=float)
-        span = float(h[-1, 0] - h[0, 0]) if len(h) > 1 else 0.0
-        if len(h) < 3 or span < 0.25:
-            self.known = False
-            if len(h) >= 2 and span > 0:
-                self.velocity = (h[-1, 1:] - h[0, 1:]) / span
-            return
-        tt = h[:, 0] - h[:, 0].mean()
-        den = float(np.dot(tt, tt))
-        vx = float(np.dot(tt, h[:, 1] - h[:, 1].mean())) / den
-        vy = float(np.dot(tt, h[:, 2] - h[:, 2].mean())) / den
-        self.velocity = np.array([vx, vy])
-        self.known = True
+    def predicted(self, t: float, accel_sigma: float) -> tuple[Array, Array]:
+        dt = max(0.0, t - self.t)
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = dt
+        g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+        q = accel_sigma**2 * (g @ g.T)
+        return f @ self.state, f @ self.cov @ f.T + q
+
+    def correct(self, t: float, s: Sighting, accel_sigma: float) -> None:
+        x, p = self.predicted(t, accel_sigma)
+        h = np.zeros((2, 4))
+        h[0, 0] = h[1, 1] = 1.0
+        innov = np.array([s.x, s.y]) - x[:2]
+        sc = p[:2, :2] + s.cov
+        k = p[:, :2] @ np.linalg.inv(sc)
+        self.state = x + k @ innov
+        self.cov = (np.eye(4) - k @ h) @ p
+        self.cov = (self.cov + self.cov.T) / 2
+        speed = float(np.linalg.norm(self.state[2:]))
+        if speed > MAX_SPEED:
+            self.state[2:] *= MAX_SPEED / speed
+        self.t = self.last_seen = t
+        self.hits += 1
+        self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
 
 
 class MoverTracks:
-    """Tracks of moving objects, matched by nearest predicted centre."""
+    """Tracks of moving objects; each sweep's sightings are matched to the tracks by
+    Mahalanobis distance to their predicted centres (nearest pairs first)."""
 
-    def __init__(self, memory_s: float = 1.0, window_s: float = 1.0, gate_m: float = 3.0) -> None:
+    def __init__(
+        self, memory_s: float = 1.0, gate_m: float = 6.0, gate_chi2: float = 16.0,
+        accel_sigma: float = 2.0, initial_speed_sigma: float = 4.0,
+    ) -> None:
         self.memory_s = memory_s
-        self.window_s = window_s
         self.gate_m = gate_m
+        self.gate_chi2 = gate_chi2
+        self.accel_sigma = accel_sigma
+        self.initial_speed_sigma = initial_speed_sigma
         self.tracks: list[Track] = []
 
-    def update(self, t: float, clusters: list[tuple[float, float, float]]) -> None:
-        used: set[int] = set()
-        new: list[Track] = []
-        for cx, cy, r in clusters:
-            best: tuple[float, int] | None = None
-            for k, trk in enumerate(self.tracks):
-                if k in used or t <= trk.last_seen:
-                    continue
-                d = float(np.linalg.norm(np.array([cx, cy]) - trk.at(t)))
-                if d < self.gate_m and (best is None or d < best[0]):
-                    best = (d, k)
-            if best is None:
-                new.append(Track(r, [(t, cx, cy)]))
+    def update(
+        self, t: float, sightings: Sequence[Sighting | tuple[float, float, float]]
+    ) -> None:
+        seen = [s if isinstance(s, Sighting) else Sighting(*s) for s in sightings]
+        pairs: list[tuple[float, int, int]] = []
+        for j, trk in enumerate(self.tracks):
+            if t <= trk.t:
                 continue
-            used.add(best[1])
-            trk = self.tracks[best[1]]
-            trk.history.append((t, cx, cy))
-            trk.radius = max(r, 0.7 * trk.radius + 0.3 * r)
-            trk.fit(self.window_s)
-            speed = float(np.linalg.norm(trk.velocity))
-            if speed > MAX_SPEED:
-                trk.velocity = trk.velocity * (MAX_SPEED / speed)
+            x, p = trk.predicted(t, self.accel_sigma)
+            for i, s in enumerate(seen):
+                innov = np.array([s.x, s.y]) - x[:2]
+                if float(np.linalg.norm(innov)) > self.gate_m + s.radius:
+                    continue
+                d2 = float(innov @ np.linalg.solve(p[:2, :2] + s.cov, innov))
+                if d2 <= self.gate_chi2:
+                    pairs.append((d2, i, j))
+        used_s: set[int] = set()
+        used_t: set[int] = set()
+        for _d2, i, j in sorted(pairs):
+            if i in used_s or j in used_t:
+                continue
+            used_s.add(i)
+            used_t.add(j)
+            self.tracks[j].correct(t, seen[i], self.accel_sigma)
         kept = [
-            trk for k, trk in enumerate(self.tracks)
-            if k in used or t - trk.last_seen <= self.memory_s
+            trk for j, trk in enumerate(self.tracks)
+            if j in used_t or t - trk.last_seen <= self.memory_s
         ]
-        self.tracks = kept + new
+        v0 = self.initial_speed_sigma**2
+        for i, s in enumerate(seen):
+            if i in used_s:
+                continue
+            cov = np.zeros((4, 4))
+            cov[:2, :2] = s.cov
+            cov[2:, 2:] = np.eye(2) * v0
+            kept.append(Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t))
+        self.tracks = kept
+
+    def speed_sigma(self, trk: Track) -> float:
+        """The standard deviation of ``trk``'s speed estimate along its worst axis, m/s."""
+        return math.sqrt(max(float(np.linalg.eigvalsh(trk.cov[2:, 2:])[-1]), 0.0))
 
 
 @dataclass(frozen=True)
@@ -157,8 +228,11 @@ def rollout_path(
     return np.column_stack([x, y])
 
 
-def min_gap(traj: Array, discs: list[Disc], own_radius: float, dt: float) -> Array:
-    """Smallest predicted gap (metres) of each trajectory ``(C, T, 2)`` to every disc."""
+def min_gap(
+    traj: Array, discs: list[Disc], own_radius: float, dt: float, discount: float = 0.0
+) -> Array:
+    """Smallest predicted gap (metres) of each trajectory ``(C, T, 2)`` to every disc,
+    a gap ``t`` seconds ahead counted ``discount · t`` metres more."""
     c, steps, _ = traj.shape
     best = np.full(c, np.inf)
     t = dt * np.arange(1, steps + 1)
@@ -167,7 +241,7 @@ def min_gap(traj: Array, discs: list[Disc], own_radius: float, dt: float) -> Arr
         cy = d.y + d.vy * t
         rad = d.radius + d.grow * np.minimum(t, d.grow_s)
         gap = np.hypot(traj[:, :, 0] - cx, traj[:, :, 1] - cy) - rad - own_radius
-        best = np.minimum(best, gap.min(axis=1))
+        best = np.minimum(best, (gap + discount * t).min(axis=1))
     return best
 
 
@@ -193,10 +267,18 @@ def escape(
     dt: float = 0.1,
     keep: Array | None = None,
     keep_bonus: float = 0.5,
+    robots: list[Disc] | None = None,
+    robot_gap: float = 0.2,
+    discount: float = 0.0,
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
     ``free`` is a callable taking ``(n, 2)`` points and returning which are free.
+    ``robots`` (other robots, whose motion is known far better than a moving
+    object's) come first: a candidate that keeps ``robot_gap`` from every robot
+    beats any that does not; among those, the largest gap to ``discs`` wins. A gap
+    predicted ``t`` seconds ahead counts ``discount · t`` metres more: a contact in
+    half a second is worse than one in four, which there is time to see better.
     ``keep`` is the target chosen last time: it gets ``keep_bonus`` so that the
     robot sticks to one way out rather than dithering between two.
     """
@@ -219,7 +301,13 @@ def escape(
         kinds.append("path")
     assert callable(free)
     ok = np.asarray(free(traj.reshape(-1, 2)), dtype=bool).reshape(len(traj), steps).all(axis=1)
-    gaps = min_gap(traj, discs, own_radius, dt)
+    gaps = min_gap(traj, discs, own_radius, dt, discount)
+    if robots:
+        r_gaps = min_gap(traj, robots, own_radius, dt, discount)
+        gaps = np.minimum(gaps, r_gaps)
+        clear = r_gaps >= robot_gap
+        if (clear & ok).any():
+            ok = ok & clear
     # direction preference: where the path goes (or where the robot moves)
     if path_ahead is not None and len(path_ahead) >= 1:
         ref = path_ahead[min(len(path_ahead) - 1, 1)] - p
