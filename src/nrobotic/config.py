@@ -41,12 +41,11 @@ class SimClock:
         return sim_seconds / self.scale
 
 
-class ManualClock:
+class ManualClock(SimClock):
     """A clock that moves only when told (``advance``): for in-process simulations and tests."""
 
     def __init__(self, epoch_ns: int = DEFAULT_EPOCH_NS, scale: float = 1.0) -> None:
-        self.epoch_ns = epoch_ns
-        self.scale = scale
+        super().__init__(scale, epoch_ns)
         self.t_ns = epoch_ns
 
     def now_ns(self) -> int:

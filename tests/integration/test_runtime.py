@@ -85,8 +85,8 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         pytest.xfail(f"the moving cart reached a robot (gap {moving:.2f} m)")
 
 
-@pytest.mark.xfail(reason="the forklift driving head-on along the main aisle can still reach "
-                   "a robot that cannot get out of its way in time (open in the runtime issue)",
+@pytest.mark.xfail(reason="the forklift shuttling along the main aisle can still reach a robot "
+                   "in the aisle (about one process run in three; benchmarks/moving_objects.py)",
                    strict=False)
 def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
     code, summary, out = run_launch(tmp_path, SCENARIOS / "warehouse6.json", 5, 200)

@@ -10,62 +10,15 @@ import pytest
 import shapely
 from shapely.geometry import Point, Polygon
 
-from nrobotic.bus import MemoryBus
-from nrobotic.config import ManualClock
-from nrobotic.keys import Keys
-from nrobotic.messages import Event, MapMsg, Mission, PathMsg, Pose, decode
-from nrobotic.planner.scenario import Scenario, load_scenario, parse_scenario
-from nrobotic.platform import client
-from nrobotic.platform.coordinator import Coordinator
-from nrobotic.platform.rundata import RunData, summarize
-from nrobotic.robots.agent import AgentOptions, RobotAgent
+from nrobotic.planner.scenario import load_scenario, parse_scenario
+from nrobotic.platform.simrun import FleetSim
 from nrobotic.robots.groundtruth import GroundTruth
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / "scenarios"
-DT = 0.05
 
 
-class Sim:
-    def __init__(self, scenario: Scenario, seed: int = 1) -> None:
-        self.scenario = scenario
-        self.bus = MemoryBus()
-        self.clock = ManualClock()
-        self.keys = Keys()
-        self.coord = Coordinator(self.bus, scenario, self.keys, self.clock)
-        self.coord.start()
-        self.data = RunData()
-        b, k = self.bus, self.keys
-        b.subscribe(k.all_poses, lambda _k, p: self.data.add_pose(decode(Pose, p)))
-        b.subscribe(k.all_paths, lambda _k, p: self.data.add_path(decode(PathMsg, p)))
-        b.subscribe(k.all_events, lambda _k, p: self.data.add_event(decode(Event, p)))
-        b.subscribe(k.all_missions, lambda _k, p: self.data.add_mission(decode(Mission, p)))
-        b.subscribe(k.map, lambda _k, p: self.data.add_map(decode(MapMsg, p)))
-        self.agents = [
-            RobotAgent(b, scenario, spec, k, self.clock, AgentOptions(seed=seed + i))
-            for i, spec in enumerate(scenario.fleet())
-        ]
-        for a in self.agents:
-            a.start()
-        self.step()
-        self.ids = []
-        for i, m in enumerate(scenario.mission_list()):
-            reply = client.submit(b, k, m.goal, m.robot, m.priority, f"m{i}")
-            assert reply.ok, reply.error
-            self.ids.append(f"m{i}")
-
-    def step(self) -> None:
-        self.clock.advance(DT)
-        for a in self.agents:
-            a.tick(DT)
-
-    def run(self, sim_s: float) -> dict[str, object]:
-        n = 0
-        while self.clock.now_s() < sim_s and not self.data.all_missions_done(self.ids):
-            self.step()
-            n += 1
-            if n % 10 == 0:
-                self.coord.tick()
-        return summarize(self.scenario, self.data, self.clock.epoch_ns, self.ids)
+class Sim(FleetSim):
+    """The fleet in one process (nrobotic.platform.simrun)."""
 
 
 def kinds(sim: Sim, robot: str) -> list[str]:
@@ -157,5 +110,6 @@ def test_warehouse6_in_process_everyone_arrives() -> None:
         for r in robots  # type: ignore[union-attr]
     )
     if worst < 0:
-        # open: the forklift head-on in the main aisle, seen late behind the shelves
+        # open: the forklift in the main aisle, seen late behind the shelves, can still
+        # reach a robot there (rates in benchmarks/results/moving_objects.json)
         pytest.xfail(f"a contact in warehouse6 (min clearance {worst:.2f} m)")

@@ -1,0 +1,141 @@
+"""How often moving objects (and, dodging them, shelves or other robots) reach a robot.
+
+    .venv/bin/python benchmarks/moving_objects.py [--seeds 12] [--process 4] \
+        [--scenario crossing4 warehouse6] [--time-scale 5]
+
+For each scenario (a bundled name or a JSON file):
+
+* ``--seeds N`` in-process runs (``nrobotic.platform.simrun``: the coordinator and every
+  agent on the in-memory bus, simulated time stepped by hand; one seed per run, which
+  seeds the sensors' noise), two at a time;
+* ``--process K`` real ``nrobotic launch`` runs (router, coordinator, one process per
+  robot over Zenoh on loopback, ``--time-scale``), one at a time.
+
+Per robot run: the outcome and the smallest clearance (metres between discs and the real
+objects, from every recorded pose) to static objects (known and hidden), to moving
+objects and to other robots. A robot run is *clear* when all three are >= 0. Writes
+``benchmarks/results/moving_objects.json`` with every run and the totals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+KINDS = ("min_static_clearance", "min_moving_clearance", "min_robot_clearance")
+
+
+def _scenario_path(name: str) -> Path:
+    """A scenario file, or a bundled scenario's bare name."""
+    from nrobotic.cli import _bundled_dir
+
+    p = Path(name)
+    if p.exists():
+        return p.resolve()
+    return Path(str(_bundled_dir().joinpath(f"{name}.json")))
+
+
+def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    return [
+        {"id": r["id"], "outcome": r["outcome"], **{k: r[k] for k in KINDS}}
+        for r in summary["robots"]
+    ]
+
+
+def in_process(path: str, seed: int) -> dict[str, Any]:
+    from nrobotic.planner.scenario import load_scenario
+    from nrobotic.platform.simrun import FleetSim
+
+    t0 = time.perf_counter()
+    sim = FleetSim(load_scenario(Path(path)), seed=seed)
+    try:
+        summary = sim.run(600)
+    finally:
+        sim.close()
+    return {"seed": seed, "wall_s": round(time.perf_counter() - t0, 1),
+            "robots": _robots(summary)}
+
+
+def as_processes(path: Path, scale: float, k: int) -> dict[str, Any]:
+    from nrobotic.planner.scenario import load_scenario
+    from nrobotic.platform.launch import LaunchOptions, launch
+
+    with tempfile.TemporaryDirectory() as work:
+        t0 = time.perf_counter()
+        summary = launch(path, load_scenario(path), LaunchOptions(
+            time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=False,
+            progress=False))
+    return {"run": k, "wall_s": round(time.perf_counter() - t0, 1),
+            "robots": _robots(summary)}
+
+
+def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    rr = [r for run in runs for r in run["robots"]]
+    out: dict[str, Any] = {
+        "runs": len(runs),
+        "robot_runs": len(rr),
+        "arrived": sum(r["outcome"] == "succeeded" for r in rr),
+        "clear_robot_runs": sum(all(r[k] >= 0 for k in KINDS) for r in rr),
+        "clear_runs": sum(all(all(r[k] >= 0 for k in KINDS) for r in run["robots"])
+                          for run in runs),
+    }
+    for k in KINDS:
+        name = k.removeprefix("min_").removesuffix("_clearance")
+        out[f"contacts_{name}"] = sum(r[k] < 0 for r in rr)
+        out[f"worst_{name}_m"] = round(min((r[k] for r in rr), default=0.0), 3)
+    return out
+
+
+def _line(label: str, run: dict[str, Any]) -> str:
+    bad = [f"{r['id']} " + "/".join(f"{r[k]:.2f}" for k in KINDS)
+           for r in run["robots"] if any(r[k] < 0 for k in KINDS)]
+    return f"{label}: {'clear' if not bad else 'contact ' + ', '.join(bad)} ({run['wall_s']} s)"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", nargs="+", default=["crossing4", "warehouse6"])
+    ap.add_argument("--seeds", type=int, default=12)
+    ap.add_argument("--process", type=int, default=4)
+    ap.add_argument("--time-scale", type=float, default=5.0)
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
+    args = ap.parse_args()
+    results: dict[str, Any] = {
+        "command": "benchmarks/moving_objects.py " + " ".join(sys.argv[1:]),
+        "machine": {"python": platform.python_version(), "machine": platform.machine()},
+        "scenarios": {},
+    }
+    for name in args.scenario:
+        path = _scenario_path(name)
+        entry: dict[str, Any] = {"in_process": [], "processes": []}
+        with ProcessPoolExecutor(max_workers=2) as pool:
+            futs = [pool.submit(in_process, str(path), s) for s in range(1, args.seeds + 1)]
+            for f in futs:
+                run = f.result()
+                entry["in_process"].append(run)
+                print(_line(f"{name} in-process seed {run['seed']}", run), flush=True)
+        for k in range(1, args.process + 1):
+            run = as_processes(path, args.time_scale, k)
+            entry["processes"].append(run)
+            print(_line(f"{name} processes run {k}", run), flush=True)
+        entry["totals_in_process"] = totals(entry["in_process"])
+        entry["totals_processes"] = totals(entry["processes"])
+        print(name, "in-process", entry["totals_in_process"], flush=True)
+        print(name, "processes", entry["totals_processes"], flush=True)
+        results["scenarios"][path.stem] = entry
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
