@@ -78,11 +78,7 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["outcome"] == "succeeded", r
         assert r["min_static_clearance"] >= 0, r
         assert r["min_robot_clearance"] >= 0, r
-    moving = min(r["min_moving_clearance"] for r in robots)
-    if moving < 0:
-        # the open item of the runtime issue: the patrolling cart can still reach a robot
-        # that is holding or evading near its lane (about one process run in four)
-        pytest.xfail(f"the moving cart reached a robot (gap {moving:.2f} m)")
+        assert r["min_moving_clearance"] >= 0, r  # the patrolling cart never reaches one
 
 
 @pytest.mark.xfail(reason="the forklift shuttling along the main aisle can still reach a robot "
