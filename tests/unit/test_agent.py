@@ -17,8 +17,8 @@ from nrobotic.robots.groundtruth import GroundTruth
 SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / "scenarios"
 
 
-class Sim(FleetSim):
-    """The fleet in one process (nrobotic.platform.simrun)."""
+#: the fleet in one process (nrobotic.platform.simrun)
+Sim = FleetSim
 
 
 def kinds(sim: Sim, robot: str) -> list[str]:

@@ -1004,7 +1004,6 @@ def _clusters(
         return []
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
 
     reach = link_m + float(lateral.max(initial=0.0))
     pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")

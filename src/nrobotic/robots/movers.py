@@ -165,10 +165,6 @@ class MoverTracks:
             kept.append(Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t))
         self.tracks = kept
 
-    def speed_sigma(self, trk: Track) -> float:
-        """The standard deviation of ``trk``'s speed estimate along its worst axis, m/s."""
-        return math.sqrt(max(float(np.linalg.eigvalsh(trk.cov[2:, 2:])[-1]), 0.0))
-
 
 @dataclass(frozen=True)
 class Disc:
