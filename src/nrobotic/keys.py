@@ -55,6 +55,15 @@ class Keys:
     def scan(self, robot_id: str) -> str:
         return self.robot(robot_id, "scan")
 
+    def movers(self, robot_id: str) -> str:
+        """Robot -> robots: the moving objects it tracks (shared so that a robot learns
+        of one before its own sensors see it)."""
+        return self.robot(robot_id, "movers")
+
+    @property
+    def all_movers(self) -> str:
+        return f"{self.prefix}/robots/*/movers"
+
     def events(self, robot_id: str) -> str:
         return self.robot(robot_id, "events")
 

@@ -103,6 +103,32 @@ class ObstacleReport(Message):
     y: float = 0.0
 
 
+class MoverTrack(BaseModel):
+    """One moving object as the sending robot tracks it (a constant-velocity Kalman
+    filter): the state at ``seen_ns`` (its last sighting) and its covariance."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    x: float
+    y: float
+    vx: float = Field(description="m/s")
+    vy: float = Field(description="m/s")
+    radius: float = Field(ge=0, description="radius of the face seen, metres")
+    cov: list[float] = Field(
+        min_length=16, max_length=16,
+        description="covariance of (x, y, vx, vy), row-major 4x4, m² / m²s⁻² ",
+    )
+    seen_ns: int = Field(description="simulated time of the state (the last sighting)")
+    hits: int = Field(default=0, ge=0, description="sightings behind the track")
+
+
+class MoversMsg(Message):
+    """The moving objects a robot tracks well enough to share (velocity known)."""
+
+    robot_id: str
+    movers: list[MoverTrack] = Field(default_factory=list)
+
+
 class MapObstacle(BaseModel):
     model_config = ConfigDict(frozen=True, extra="ignore")
 

@@ -27,6 +27,8 @@ from nrobotic.messages import (
     MissionError,
     MissionReply,
     MissionRequestLog,
+    MoversMsg,
+    MoverTrack,
     ObstacleReport,
     PathMsg,
     Pose,
@@ -122,6 +124,8 @@ def _traffic(clock: ManualClock) -> list[tuple[str, bytes]]:
             put(K.map, _map(2, s, discovered=True))
             put(K.replan("b"), ReplanRequest(stamp_ns=s, robot_id="b", reason="new object"))
             put(K.events("a"), Event(stamp_ns=s, robot_id="a", kind="replanning"))
+            put(K.movers("b"), MoversMsg(stamp_ns=s, robot_id="b", movers=[MoverTrack(
+                x=20, y=18, vx=-2.5, vy=0.5, radius=1.2, cov=[0.1] * 16, seen_ns=s, hits=9)]))
             put(K.path("a"), PathMsg(stamp_ns=s, seq=1, robot_id="a", points=[(18, 6),
                                                                             (38, 15)],
                                      planner="gsa", length=22.0, plan_no=2, reason="blocked"))
@@ -298,7 +302,7 @@ def test_every_foxglove_message_of_a_recorded_run_matches_the_official_schema(
                   "/foxglove/t/robots/a/path", "/foxglove/t/robots/a/scan/ultrasonic",
                   "/foxglove/t/robots/a/scan/infrared", "/foxglove/t/log",
                   "/foxglove/t/obstacles/reports", "/foxglove/t/missions",
-                  "/foxglove/t/robots"):
+                  "/foxglove/t/robots", "/foxglove/t/robots/b/movers"):
         assert topic in topics, topic
     logs = [json.loads(m.data) for m in rec.messages if m.channel.topic == "/foxglove/t/log"]
     assert any(lg["level"] == 4 and "failed" in lg["message"] for lg in logs)

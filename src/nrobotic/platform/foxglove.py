@@ -44,6 +44,7 @@ from nrobotic.messages import (
     MapMsg,
     Mission,
     MissionRequestLog,
+    MoversMsg,
     ObstacleReport,
     PathMsg,
     Pose,
@@ -257,6 +258,25 @@ def report_scene(r: ObstacleReport) -> Json:
     return _scene(ent)
 
 
+def movers_scene(m: MoversMsg) -> Json:
+    """The moving objects one robot tracks: a disc each (the face seen) with an arrow
+    of its velocity (its length the way covered in one second). An empty message
+    empties the robot's entity."""
+    cyls, arrows = [], []
+    for t in m.movers:
+        d = max(2.0 * t.radius, 0.2)
+        cyls.append({"pose": _pose(t.x, t.y, z=0.25), "size": _vec(d, d, 0.5),
+                     "bottom_scale": 1.0, "top_scale": 1.0, "color": _colour(RED)})
+        speed = math.hypot(t.vx, t.vy)
+        if speed > 1e-3:
+            arrows.append({"pose": _pose(t.x, t.y, math.atan2(t.vy, t.vx), z=0.55),
+                           "shaft_length": max(speed - 0.3, 0.05), "shaft_diameter": 0.1,
+                           "head_length": 0.3, "head_diameter": 0.3, "color": _colour(RED)})
+    ent = _entity(f"movers-{m.robot_id}", m.stamp_ns, cylinders=cyls, arrows=arrows,
+                  metadata={"robot": m.robot_id, "tracks": str(len(m.movers))})
+    return _scene(ent)
+
+
 def mission_scene(m: Mission) -> Json:
     rgba = MISSION_COLOURS.get(m.state, (0.2, 0.3, 0.9, 0.9))
     x, y = m.goal
@@ -356,6 +376,9 @@ class FoxgloveViews:
             return [View(log, "foxglove.Log", request_log(msg))]
         if isinstance(msg, ObstacleReport):
             return [View(base + "/obstacles/reports", "foxglove.SceneUpdate", report_scene(msg))]
+        if isinstance(msg, MoversMsg):
+            return [View(f"{base}/robots/{msg.robot_id}/movers", "foxglove.SceneUpdate",
+                         movers_scene(msg))]
         if isinstance(msg, ReplanRequest):
             return [View(log, "foxglove.Log", replan_log(msg))]
         if isinstance(msg, Liveliness):

@@ -59,6 +59,7 @@ from nrobotic.messages import (
     MapMsg,
     Mission,
     MissionRequestLog,
+    MoversMsg,
     ObstacleReport,
     PathMsg,
     Pose,
@@ -86,7 +87,7 @@ META_REFUSED = "nrobotic.refused"
 
 _ROBOT_LEAVES: dict[str, type[BaseModel]] = {
     "pose": Pose, "path": PathMsg, "scan": Scan, "events": Event, "replan": ReplanRequest,
-    "alive": Liveliness,
+    "alive": Liveliness, "movers": MoversMsg,
 }
 _FLEET_LEAVES: dict[str, type[BaseModel]] = {
     "map": MapMsg, "fleet": FleetMsg, "mission_requests": MissionRequestLog,
