@@ -4,14 +4,17 @@ in-memory bus, simulated time advanced by hand (deterministic, no sleeping)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import LineString, Point, Polygon
 
+from nrobotic.messages import MoversMsg, MoverTrack, encode
 from nrobotic.planner.scenario import load_scenario, parse_scenario
-from nrobotic.platform.simrun import FleetSim
+from nrobotic.platform.simrun import DT, FleetSim
 from nrobotic.robots.groundtruth import GroundTruth
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / "scenarios"
@@ -113,3 +116,81 @@ def test_warehouse6_in_process_everyone_arrives() -> None:
         # open: the forklift in the main aisle, seen late behind the shelves, can still
         # reach a robot there (rates in benchmarks/results/moving_objects.json)
         pytest.xfail(f"a contact in warehouse6 (min clearance {worst:.2f} m)")
+
+
+def _tell_mover(sim: Sim, x: float, y: float, vx: float, vy: float) -> None:
+    """A robot "spotter" (not in the fleet) shares a track of a moving object."""
+    now = sim.clock.now_ns()
+    cov = np.diag([0.05, 0.05, 0.05, 0.05]).reshape(-1).tolist()
+    sim.bus.put(sim.keys.movers("spotter"), encode(MoversMsg(
+        stamp_ns=now, robot_id="spotter", movers=[MoverTrack(
+            x=x, y=y, vx=vx, vy=vy, radius=1.0, cov=cov, seen_ns=now, hits=30)])))
+
+
+def test_shared_way_of_a_moving_object_is_planned_round() -> None:
+    """Told of an object whose way crosses its path well ahead, the robot plans a path
+    that keeps out of that way (here: round its far end), before its sensors see it."""
+    scn = parse_scenario({
+        "name": "crossing-way", "bounds": [0, 0, 60, 40],
+        "robots": [{"id": "r", "start": [16, 12], "radius": 0.5, "max_speed": 3.0}],
+        "missions": [{"robot": "r", "goal": [55, 12]}],
+    })
+    sim = Sim(scn)
+    try:
+        for _ in range(10):
+            sim.step()
+        agent = sim.agents[0]
+        assert sim.data.plans["r"], "no first plan"
+        checked = 0
+        for k in range(20):
+            _tell_mover(sim, 30.0, 32.0 - 0.15 * k, 0.0, -3.0)
+            n = len(sim.data.plans["r"])
+            sim.step()
+            plans = sim.data.plans["r"]
+            if len(plans) > n:
+                # a new plan, made this step: it keeps out of the way as it is now
+                assert "moving object's way" in (plans[-1].reason or "")
+                ways = agent.mover_ways()
+                assert ways and not any(LineString(plans[-1].points).intersects(w)
+                                        for w in ways)
+                checked += 1
+        assert checked >= 1
+    finally:
+        sim.close()
+
+
+def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
+    """At a crossing of two corridors, an object coming along the other one: no plan
+    keeps out of its way, so the robot holds short of the crossing until it can go
+    on behind the object."""
+    walls = [[[0, 0], [37, 0], [37, 20], [0, 20]], [[43, 0], [80, 0], [80, 20], [43, 20]],
+             [[0, 28], [37, 28], [37, 40], [0, 40]], [[43, 28], [80, 28], [80, 40], [43, 40]]]
+    scn = parse_scenario({
+        "name": "crossing-corridors", "bounds": [0, 0, 80, 40],
+        "obstacles": [{"polygon": w} for w in walls],
+        "robots": [{"id": "r", "start": [40, 4], "radius": 0.5, "max_speed": 3.0}],
+        "missions": [{"robot": "r", "goal": [40, 37]}],
+    })
+    sim = Sim(scn)
+    try:
+        agent = sim.agents[0]
+        passed = None
+        worst = math.inf
+        for k in range(int(60 / DT)):
+            mx = 20.0 + 1.0 * k * DT
+            if mx < 78:
+                _tell_mover(sim, mx, 24.0, 1.0, 0.0)
+            sim.step()
+            gap = math.hypot(agent.robot.x - mx, agent.robot.y - 24.0) - 1.0 - agent.radius
+            worst = min(worst, gap)
+            if passed is None and agent.robot.y > 24.0:
+                passed = mx
+            if agent.state == "arrived":
+                break
+        reasons = [e.reason for e in sim.data.events["r"]]
+        assert "holding before a moving object's way" in reasons
+        # it went on only behind the object (which it never came near)
+        assert agent.state == "arrived" and passed is not None and passed > 40.0
+        assert worst > 1.0
+    finally:
+        sim.close()

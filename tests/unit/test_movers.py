@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from shapely.geometry import Point, Polygon
 
+from nrobotic.bus import MemoryBus
+from nrobotic.config import ManualClock
+from nrobotic.keys import Keys
+from nrobotic.messages import MoversMsg, MoverTrack, decode, encode
+from nrobotic.planner.scenario import parse_scenario
+from nrobotic.platform.recorder import model_for_key
+from nrobotic.robots.agent import AgentOptions, RobotAgent
 from nrobotic.robots.movers import (
     Disc,
     MoverTracks,
@@ -124,3 +132,119 @@ def test_neighbouring_sonar_cones_give_one_sighting_centred_by_the_infrared() ->
     near = min(seen, key=lambda s: s.x)
     # across the line of sight the beam decides; along it, every return's range counts
     assert abs(near.y - 0.4) < 0.3 and 9.7 < near.x < 10.4
+
+
+def _agent_pair() -> tuple[RobotAgent, MemoryBus, ManualClock]:
+    """Robot "a" on an open floor, and a bus on which robot "b" can speak."""
+    scn = parse_scenario({
+        "name": "open", "bounds": [0, 0, 60, 20],
+        "robots": [{"id": "a", "start": [10, 10], "radius": 0.5, "max_speed": 3.0},
+                   {"id": "b", "start": [50, 18], "radius": 0.5, "max_speed": 3.0}],
+    })
+    bus, clock, keys = MemoryBus(), ManualClock(), Keys()
+    agent = RobotAgent(bus, scn, scn.fleet()[0], keys, clock, AgentOptions())
+    agent.start()
+    return agent, bus, clock
+
+
+def _share(bus: MemoryBus, clock: ManualClock, x: float, y: float, vx: float, vy: float,
+           age_s: float = 0.0, sigma_v: float = 0.3) -> None:
+    cov = np.diag([0.05, 0.05, sigma_v**2, sigma_v**2]).reshape(-1).tolist()
+    msg = MoversMsg(stamp_ns=clock.now_ns(), seq=1, robot_id="b", movers=[
+        MoverTrack(x=x, y=y, vx=vx, vy=vy, radius=1.0, cov=cov,
+                   seen_ns=clock.now_ns() - round(age_s * 1e9), hits=20)])
+    bus.put(Keys().movers("b"), encode(msg))
+
+
+def test_shared_track_is_kept_clear_of_before_this_robot_sees_it() -> None:
+    agent, bus, clock = _agent_pair()
+    try:
+        clock.advance(2.0)
+        assert agent._mover_discs() == []
+        _share(bus, clock, 30.0, 10.0, -3.0, 0.0, age_s=0.5)
+        (disc,) = agent._mover_discs()
+        # the sender's state moved on by its velocity to now, with its own velocity
+        assert disc.x == pytest.approx(28.5) and disc.vx == pytest.approx(-3.0)
+        # too old: dropped
+        clock.advance(agent.opts.shared_mover_memory_s)
+        assert agent._mover_discs() == []
+    finally:
+        agent.stop()
+
+
+def test_shared_track_on_this_robot_itself_is_ignored() -> None:
+    """Another robot that took this robot for a moving object: not an object to flee."""
+    agent, bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        _share(bus, clock, 10.2, 10.0, 0.0, 0.0 + 0.6)
+        assert agent._mover_discs() == []
+    finally:
+        agent.stop()
+
+
+def test_shared_known_track_stands_in_for_an_own_unsure_one() -> None:
+    """This robot's own new track of the object (velocity unknown: assumed to come at
+    it) gives way to the other robot's track of it, whose velocity is known."""
+    agent, bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        t = agent.sim_s()
+        agent.tracks.update(t, [Sighting(20.0, 10.5, 1.0)])
+        (own,) = agent._mover_discs()
+        assert own.vx == pytest.approx(-agent.opts.mover_speed, rel=0.05)  # assumed
+        _share(bus, clock, 20.0, 10.0, 0.0, 2.5)  # crossing, not approaching
+        (disc,) = agent._mover_discs()
+        assert disc.vx == pytest.approx(0.0) and disc.vy == pytest.approx(2.5)
+        # with sharing off the robot keeps its own guess
+        agent.opts = agent.opts.model_copy(update={"share_movers": False})
+        (disc,) = agent._mover_discs()
+        assert disc.vx == pytest.approx(-agent.opts.mover_speed, rel=0.05)
+    finally:
+        agent.stop()
+
+
+def test_agent_publishes_the_tracks_it_knows() -> None:
+    agent, bus, clock = _agent_pair()
+    got: list[MoversMsg] = []
+    h = bus.subscribe(Keys().movers("a"), lambda _k, p: got.append(decode(MoversMsg, p)))
+    try:
+        for k in range(6):
+            clock.advance(0.1)
+            t = agent.sim_s()
+            agent.tracks.update(t, [Sighting(30.0 - 0.3 * k, 10.0, 1.0, np.eye(2) * 0.01)])
+            agent._publish_movers(t)
+        assert got, "no movers message"
+        last = got[-1].movers[0]
+        assert last.vx == pytest.approx(-3.0, abs=0.8) and last.hits == 6
+        # out of sight: one empty message, then silence
+        n = len(got)
+        for _ in range(3):
+            clock.advance(0.1)
+            agent.tracks.update(agent.sim_s(), [])
+            agent._publish_movers(agent.sim_s())
+        assert len(got) == n + 1 and got[-1].movers == []
+    finally:
+        h.undeclare()
+        agent.stop()
+
+
+def test_movers_key_is_recorded_with_its_model() -> None:
+    assert model_for_key(Keys().movers("r1")) is MoversMsg
+
+
+def test_escape_prefers_to_end_out_of_a_way() -> None:
+    """An object coming head-on, a little above the robot's line: left to itself the
+    robot dodges below; told that below is in the way of something (``prefer_end``),
+    it ends above instead, as long as that also keeps clear."""
+    p, v = np.array([0.0, 0.0]), np.array([0.0, 0.0])
+    disc = [Disc(10.0, 0.4, -3.0, 0.0, 1.5)]
+
+    def free(pts: np.ndarray) -> np.ndarray:
+        return np.ones(len(pts), dtype=bool)
+
+    plain = escape(p, v, None, disc, free, 0.5, 3.0, 2.0, 1.0)
+    assert plain.target is not None and plain.target[1] < 0
+    above = escape(p, v, None, disc, free, 0.5, 3.0, 2.0, 1.0,
+                   prefer_end=lambda q: q[:, 1] > 0.5)
+    assert above.target is not None and above.target[1] > 0.5 and above.gap > 0

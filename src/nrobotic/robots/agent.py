@@ -43,6 +43,8 @@ from nrobotic.messages import (
     EventKind,
     MapMsg,
     Mission,
+    MoversMsg,
+    MoverTrack,
     ObstacleReport,
     PathMsg,
     Pose,
@@ -64,6 +66,7 @@ from nrobotic.robots.movers import (
     Escape,
     MoverTracks,
     Sighting,
+    Track,
     escape,
     nominal_gap,
     return_covariances,
@@ -108,6 +111,19 @@ class AgentOptions(BaseModel):
     )
     mover_memory_s: float = Field(
         default=1.0, ge=0, description="how long a moving object out of sight is remembered, s"
+    )
+    mover_way_s: float = Field(
+        default=6.0, ge=0,
+        description="a moving object's way: where its motion takes it in this time, kept "
+        "out of when planning (0: off), s",
+    )
+    share_movers: bool = Field(
+        default=True,
+        description="publish the moving objects this robot tracks and use the other robots'",
+    )
+    shared_mover_memory_s: float = Field(
+        default=1.5, ge=0,
+        description="how long another robot's sighting of a moving object is used, s",
     )
     sight_speed_floor: float = Field(
         default=0.3, ge=0, le=1,
@@ -206,6 +222,11 @@ class RobotAgent:
         self._last_hits = np.zeros((0, 2))
         self.movers: list[Sighting] = []
         self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
+        #: the moving objects other robots track, their latest message by robot id
+        self.shared: dict[str, MoversMsg] = {}
+        self._movers_published = False
+        self._last_way_plan = -1e9
+        self._way_hold = False
         self._escaping = False
         self._left_path = False
         self._escape_target: Array | None = None
@@ -231,6 +252,7 @@ class RobotAgent:
             self.bus.subscribe(k.all_paths, self._on_path),
             self.bus.subscribe(k.all_missions, self._on_mission),
             self.bus.subscribe(k.replan(self.id), self._on_replan),
+            self.bus.subscribe(k.all_movers, self._on_movers),
             self.bus.token(k.alive(self.id)),
             self.bus.watch_alive(k.all_alive, self._on_alive),
         ]
@@ -294,6 +316,20 @@ class RobotAgent:
             o = self.others.get(msg.robot_id)
             if o is not None:
                 o.path = [tuple(p) for p in msg.points]  # type: ignore[misc]
+
+    def _on_movers(self, key: str, payload: bytes) -> None:
+        if not self.opts.share_movers:
+            return
+        try:
+            msg = decode(MoversMsg, payload)
+        except ValidationError:
+            return
+        if msg.robot_id == self.id:
+            return
+        with self.lock:
+            old = self.shared.get(msg.robot_id)
+            if old is None or msg.stamp_ns >= old.stamp_ns:
+                self.shared[msg.robot_id] = msg
 
     def _on_mission(self, key: str, payload: bytes) -> None:
         try:
@@ -388,18 +424,20 @@ class RobotAgent:
 
     # -- planning (step A) -----------------------------------------------------------
 
-    def plan(self, reason: str, trigger_ns: int | None = None) -> bool:
+    def plan(
+        self, reason: str, trigger_ns: int | None = None,
+        keep_out: list[BaseGeometry] | None = None,
+    ) -> bool:
         """Plan from here to the mission goal; publish the path. False when no path exists.
 
         ``trigger_ns`` is when what caused the plan was first seen (for latency figures).
+        With ``keep_out`` (the ways of moving objects) the plan must keep out of those
+        too, or nothing is adopted: the robot keeps its path (and holds before them).
         """
         assert self.mission is not None
         self._trigger_ns = trigger_ns if trigger_ns is not None else self.clock.now_ns()
-        self.state = "planning" if self.plan_no == 0 else "replanning"
-        self.publish_pose()
-        if self.plan_no > 0:
-            self.replans += 1
-            self.event("replanning", reason)
+        if keep_out is None:
+            self._begin_plan(reason)
         goal = np.array(self.mission.goal, dtype=float)
         still = [
             Point(o.pose.x, o.pose.y).buffer(o.pose.radius + self.opts.robot_margin * 0.5)
@@ -407,11 +445,13 @@ class RobotAgent:
             if math.hypot(o.pose.vx, o.pose.vy) < 0.05
             and math.hypot(o.pose.x - goal[0], o.pose.y - goal[1]) > o.pose.radius + self.radius
         ]
-        attempts = [
+        attempts: list[tuple[float, list[BaseGeometry]]] = [
             (self.radius + self.opts.clearance, still),
             (self.radius + self.opts.clearance * 0.3, still),
             (self.radius, []),
         ]
+        if keep_out is not None:
+            attempts = [(r, [*extra, *keep_out]) for r, extra in attempts[:2]]
         t0 = time.perf_counter()
         for radius, robots in attempts:
             world = world_from_map(self.map_msg, radius, [*self.sensed, *robots])
@@ -429,9 +469,18 @@ class RobotAgent:
                 pts = np.asarray(res.path, dtype=float)
                 if np.linalg.norm(pts[0] - self.position) > 1e-9:
                     pts = np.vstack([self.position, pts])
+                if keep_out is not None:
+                    self._begin_plan(reason)
                 self._adopt(pts, res.planner, (time.perf_counter() - t0) * 1e3, reason)
                 return True
         return False
+
+    def _begin_plan(self, reason: str) -> None:
+        self.state = "planning" if self.plan_no == 0 else "replanning"
+        self.publish_pose()
+        if self.plan_no > 0:
+            self.replans += 1
+            self.event("replanning", reason)
 
     def _free_start(self, world: World) -> Array | None:
         p = self.position
@@ -455,6 +504,7 @@ class RobotAgent:
         self.plan_no += 1
         self.path = pts
         self.follower = PathFollower(pts)
+        self.aside = False  # a path to the goal ends any stepping aside
         key = self.keys.path(self.id)
         self._put(
             key,
@@ -533,13 +583,17 @@ class RobotAgent:
         steady = self.estimator.persistent(fresh, t, min_age_s=0.8, radius_m=0.3)
         self.fresh = fresh
         self.fresh_steady = steady
-        self._last_hits = hits.points
+        # what escapes keep off: returns the static map does not explain (an object not
+        # on the map yet, another robot); those of a shelf are on the map already, and
+        # a wide cone's return, placed on its axis, can lie well off the shelf's face
+        self._last_hits = hits.points[new | ~self.estimator.explained(hits, None)]
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
                                 lateral=lateral)
         self._track_movers(t)
+        self._publish_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
         return [e.geometry() for e in self.estimator.estimates(t)]
 
@@ -680,8 +734,10 @@ class RobotAgent:
             self.event("arrived", "goal reached", replans=self.replans)
             self._end("arrived")
             return np.zeros(2)
-        # moving objects: keep out of their way, hold, or get out of it
-        way_out = self.mover_keep_out()
+        # moving objects: keep out of their way ahead (plan round it, or hold before
+        # it), and out of their reach (hold, or get out of it)
+        stop_at = self._keep_off_mover_ways(t)
+        way_out = self.mover_keep_out(stop_at)
         if way_out is not None:
             if self.state != "yielding":
                 self.state = "yielding"
@@ -697,7 +753,7 @@ class RobotAgent:
             if off and not self.plan("off the path after a moving object"):
                 self._fail("no path after getting out of a moving object's way")
                 return np.zeros(2)
-        if self.state == "yielding" and self.hold_since is None:
+        if self.state == "yielding" and self.hold_since is None and not self._way_hold:
             self.state = "moving"
         # B: a sensed object blocks the path ahead
         blocker = self.blocking_object(objects)
@@ -767,8 +823,12 @@ class RobotAgent:
                 self.state = "moving"
         cmd = self.follower.command(self.robot, dt)
         n = float(np.linalg.norm(cmd))
-        if n > self.sight_speed:
-            cmd = cmd * (self.sight_speed / n)
+        cap = self.sight_speed
+        if stop_at is not None:
+            # a moving object's way ahead: no further than a stop short of it
+            cap = min(cap, math.sqrt(2.0 * self.spec.max_accel * 0.8 * max(stop_at - 0.05, 0.0)))
+        if n > cap:
+            cmd = cmd * (cap / n)
         return cmd
 
     def _fresh_support(self, poly: Polygon) -> str:
@@ -790,6 +850,61 @@ class RobotAgent:
         so that an object lost for a sweep or two is still kept clear of.
         """
         self.tracks.update(t, self.movers)
+
+    def _publish_movers(self, t: float) -> None:
+        """Share the tracks whose velocity is known and that this sweep saw (an empty
+        message once, when the last of them goes out of sight)."""
+        if not self.opts.share_movers:
+            return
+        seen = [
+            trk for trk in self.tracks.tracks if trk.known and t - trk.last_seen < 1e-6
+        ]
+        if not seen and not self._movers_published:
+            return
+        self._movers_published = bool(seen)
+        key = self.keys.movers(self.id)
+        self._put(key, MoversMsg(
+            stamp_ns=self.clock.now_ns(), seq=self._next(key), robot_id=self.id,
+            movers=[
+                MoverTrack(
+                    x=float(trk.state[0]), y=float(trk.state[1]),
+                    vx=float(trk.state[2]), vy=float(trk.state[3]), radius=trk.radius,
+                    cov=[float(c) for c in trk.cov.reshape(-1)],
+                    seen_ns=self.t0_ns + round(trk.t * 1e9), hits=trk.hits,
+                )
+                for trk in seen
+            ],
+        ))
+
+    def _shared_tracks(self, t: float) -> list[Track]:
+        """The other robots' tracks still recent enough, less any that lies on a robot
+        (this one included) and moves with it: a robot taken for a moving object."""
+        with self.lock:
+            msgs = list(self.shared.values())
+        if not msgs:
+            return []
+        bodies = [(self.robot.x, self.robot.y, self.robot.vx, self.robot.vy, self.radius)]
+        bodies += [(o.pose.x, o.pose.y, o.pose.vx, o.pose.vy, o.pose.radius)
+                   for _, o in self.live_others()]
+        out = []
+        for msg in msgs:
+            for m in msg.movers:
+                ts = (m.seen_ns - self.t0_ns) / 1e9
+                if t - ts > self.opts.shared_mover_memory_s or not all(
+                    math.isfinite(v) for v in (m.x, m.y, m.vx, m.vy, *m.cov)
+                ):
+                    continue
+                trk = Track(m.radius, np.array([m.x, m.y, m.vx, m.vy]),
+                            np.array(m.cov, dtype=float).reshape(4, 4), ts, ts, m.hits)
+                c = trk.at(t)
+                if any(
+                    math.hypot(c[0] - x, c[1] - y) < r + 0.5
+                    and math.hypot(m.vx - vx, m.vy - vy) < 1.5
+                    for x, y, vx, vy, r in bodies
+                ):
+                    continue
+                out.append(trk)
+        return out
 
     def _map_scene(self) -> Scene:
         key = (self.map_msg.version, len(self.sensed))
@@ -849,16 +964,46 @@ class RobotAgent:
         extent gets ``mover_extent`` more; while its velocity is not known yet it
         is taken to come straight at the robot at ``mover_speed`` at least. One that
         is known to stand still (under 0.5 m/s) is left to the blocking-object rule.
+
+        Another robot's track of an object (``share_movers``) stands in for this
+        robot's own tracks of the same object (centres within their radii and 1.5 m)
+        whose velocity is less sure, and the other way round: of one object, the
+        track with the surest velocity is kept.
         """
         t = self.sim_s()
+        own = [(trk, False) for trk in self.tracks.tracks]
+        shared = [(trk, True) for trk in self._shared_tracks(t)] if self.opts.share_movers else []
+        tracks = own
+        if shared:
+            accel = self.tracks.accel_sigma
+
+            def vel_sigma2(trk: Track) -> float:
+                return float(np.linalg.eigvalsh(trk.predicted(t, accel)[1][2:, 2:])[-1])
+
+            ranked = sorted(own + shared, key=lambda e: (not (e[1] or e[0].known),
+                                                         vel_sigma2(e[0])))
+            tracks = []
+            for trk, from_other in ranked:
+                c = trk.at(t)
+                same = [
+                    k for k, o in tracks
+                    if (from_other or o) and float(np.linalg.norm(k.at(t) - c))
+                    < k.radius + trk.radius + 1.5
+                ]
+                if not same:
+                    tracks.append((trk, from_other))
         out = []
-        for trk in self.tracks.tracks:
+        for trk, from_other in tracks:
             c = trk.at(t)
             vx, vy = float(trk.velocity[0]), float(trk.velocity[1])
-            if trk.known:
-                if math.hypot(vx, vy) < 0.5:
+            sure = False
+            if trk.known or from_other:
+                speed = math.hypot(vx, vy)
+                if speed < 0.5:
                     continue  # standing still: the blocking-object rule deals with it
                 grow, grow_s = 0.15, 1e9
+                u = trk.velocity / speed
+                sure = speed - 2.0 * math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0)) >= 0.5
             else:
                 # not known yet: assume it comes straight at the robot, unless its motion
                 # along the line of sight (which the ranges pin down within a few sweeps,
@@ -875,8 +1020,82 @@ class RobotAgent:
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
-                            trk.radius + self.opts.mover_extent, grow, grow_s))
+                            trk.radius + self.opts.mover_extent, grow, grow_s, sure))
         return out
+
+    def mover_ways(
+        self, discs: list[Disc] | None = None, standing_in: bool = False
+    ) -> list[Polygon]:
+        """The ways of the moving objects whose motion is sure: the strip each disc
+        sweeps over the next ``mover_way_s`` seconds, and over the time this robot needs
+        to cover the distance to it at its cruising speed (so that a path round the
+        strip's far end is one the robot can drive before the object gets there). A way
+        the robot already stands in is left out (getting out of it is
+        ``mover_keep_out``'s business) unless ``standing_in``."""
+        o = self.opts
+        if o.mover_way_s <= 0:
+            return []
+        p = Point(self.robot.x, self.robot.y)
+        cruise = max(min(self.spec.max_speed, self.sight_speed), 0.5)
+        out = []
+        for d in self._mover_discs() if discs is None else discs:
+            if not d.sure:  # its motion is not sure yet: nor is its way
+                continue
+            far = math.hypot(d.x - p.x, d.y - p.y)
+            span = min(o.mover_way_s + far / cruise, 5.0 * o.mover_way_s)
+            line = LineString([(d.x, d.y), (d.x + d.vx * span, d.y + d.vy * span)])
+            if not standing_in and line.distance(p) < d.radius + self.radius:
+                continue
+            out.append(line.buffer(d.radius + 0.2, quad_segs=4))
+        return out
+
+    def _keep_off_mover_ways(self, t: float) -> float | None:
+        """How far along its path the robot may still go (metres), or None for no limit.
+
+        When a moving object's way crosses the path ahead, the robot plans round it
+        (tried at most once a second, ``plan(keep_out=...)``); while no such plan
+        exists it goes on only to a stop short of the way (by its radius,
+        ``robot_margin`` and half a metre), and holds there."""
+        ways = self.mover_ways()
+        reach = self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead()
+        ahead = self.ahead(reach)
+        if not ways or ahead is None:
+            self._release_way_hold()
+            return None
+        crossing = [w for w in ways if w.intersects(ahead)]
+        if not crossing:
+            self._release_way_hold()
+            return None
+        if t - self._last_way_plan >= 1.0:
+            self._last_way_plan = t
+            if self.plan("a moving object's way crosses the path", keep_out=ways):
+                self._release_way_hold()
+                return None
+        # how far along the path the first way begins
+        n = max(int(ahead.length / 0.25), 1)
+        pts = shapely.line_interpolate_point(ahead, np.linspace(0.0, ahead.length, n + 1))
+        inside = np.zeros(len(pts), dtype=bool)
+        for w in crossing:
+            inside |= np.asarray(shapely.intersects(w, pts), dtype=bool)
+        if not inside.any():
+            self._release_way_hold()
+            return None
+        first = float(np.argmax(inside)) * float(ahead.length) / n
+        # short enough that, standing there, the object's disc passes ``robot_margin``
+        # off (and the disc's growth over the escape horizon)
+        stop_at = max(first - self.radius - self.opts.robot_margin - 0.5, 0.0)
+        near = stop_at <= stopping_distance(self.robot.speed, self.spec.max_accel) + 1.0
+        if near and not self._way_hold:
+            self._way_hold = True
+            self.state = "yielding"
+            self.event("yielding", "holding before a moving object's way")
+        return stop_at
+
+    def _release_way_hold(self) -> None:
+        if self._way_hold:
+            self._way_hold = False
+            if self.hold_since is None:
+                self.state = "moving"
 
     def _free_world(self) -> World:
         key = (self.map_msg.version, len(self.sensed))
@@ -884,7 +1103,7 @@ class RobotAgent:
             self._free_cache = (key, world_from_map(self.map_msg, self.radius, self.sensed))
         return self._free_cache[1]
 
-    def mover_keep_out(self) -> Escape | None:
+    def mover_keep_out(self, stop_at: float | None = None) -> Escape | None:
         """What to do about the moving objects, or None when the path ahead keeps clear.
 
         The robot's motion along its path ahead (speeding up as the follower would)
@@ -904,10 +1123,14 @@ class RobotAgent:
         p = self.position
         v = np.array([self.robot.vx, self.robot.vy])
         horizon = o.mover_horizon_s + self.robot.speed / self.spec.max_accel
-        ahead = self.ahead(self.spec.max_speed * horizon + 1.0)
+        reach = self.spec.max_speed * horizon + 1.0
+        # short of a moving object's way, the robot goes no further than ``stop_at``
+        ahead = self.ahead(reach if stop_at is None else min(reach, stop_at))
         pts = np.asarray(ahead.coords, dtype=float) if ahead is not None else None
-        gap = nominal_gap(p, self.robot.speed, pts, discs, self.radius, self.spec.max_speed,
-                          self.spec.max_accel, horizon)
+        if stop_at is not None and stop_at < 0.1:
+            pts = None
+        gap = nominal_gap(p, self.robot.speed, pts, discs, self.radius,
+                          self.spec.max_speed, self.spec.max_accel, horizon)
         need = o.robot_margin + (0.4 if self._escaping else 0.0)
         if gap >= need:
             if self._escaping:
@@ -925,17 +1148,28 @@ class RobotAgent:
         reach = self.radius + 0.05
 
         def free(q: Array) -> npt.NDArray[np.bool_]:
-            """Free on the map, and clear of everything the latest sweep saw."""
+            """Free on the map, and clear of what the latest sweep saw off the map."""
             ok = world.points_free(q)
             if seen is not None:
                 d, _ = seen.query(q, k=1, distance_upper_bound=reach)
                 ok &= ~np.isfinite(d)
             return ok
 
+        ways = self.mover_ways(discs, standing_in=True)
+
+        def out_of_ways(q: Array) -> npt.NDArray[np.bool_]:
+            """Out of every moving object's way (by the robot's radius)."""
+            inside = np.zeros(len(q), dtype=bool)
+            for w in ways:
+                inside |= np.asarray(
+                    shapely.dwithin(w, shapely.points(q), self.radius), dtype=bool)
+            return ~inside
+
         out = escape(
             p, v, pts, discs, free, self.radius,
             self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
             horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
+            prefer_end=out_of_ways if ways else None,
         )
         self._escape_target = out.target
         self.last_escape = out

@@ -178,6 +178,8 @@ class Disc:
     radius: float
     grow: float = 0.0
     grow_s: float = 1e9
+    #: its motion is sure: the speed, less two standard deviations, is still 0.5 m/s
+    sure: bool = False
 
 
 def rollout_targets(
@@ -266,6 +268,7 @@ def escape(
     robots: list[Disc] | None = None,
     robot_gap: float = 0.2,
     discount: float = 0.0,
+    prefer_end: object = None,
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
@@ -276,7 +279,10 @@ def escape(
     predicted ``t`` seconds ahead counts ``discount · t`` metres more: a contact in
     half a second is worse than one in four, which there is time to see better.
     ``keep`` is the target chosen last time: it gets ``keep_bonus`` so that the
-    robot sticks to one way out rather than dithering between two.
+    robot sticks to one way out rather than dithering between two. ``prefer_end``
+    (a callable taking ``(n, 2)`` points, returning which are good places to end up,
+    such as out of a moving object's way) puts first, after the robots, the
+    candidates that end at such a place.
     """
     steps = max(round(horizon_s / dt), 1)
     speed = float(np.linalg.norm(v))
@@ -304,6 +310,11 @@ def escape(
         clear = r_gaps >= robot_gap
         if (clear & ok).any():
             ok = ok & clear
+    if prefer_end is not None:
+        assert callable(prefer_end)
+        good = np.asarray(prefer_end(traj[:, -1]), dtype=bool)
+        if (good & ok).any():
+            ok = ok & good
     # direction preference: where the path goes (or where the robot moves)
     if path_ahead is not None and len(path_ahead) >= 1:
         ref = path_ahead[min(len(path_ahead) - 1, 1)] - p
