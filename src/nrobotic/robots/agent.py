@@ -84,6 +84,11 @@ class AgentOptions(BaseModel):
     scan_publish_hz: float = Field(default=5.0, gt=0, description="scans published per second")
     planner: str = "gsa"
     plan_time_limit_s: float = Field(default=2.0, gt=0, description="planner budget, wall s")
+    reactive_plan_s: float = Field(
+        default=0.25, gt=0,
+        description="planner budget while on the move (round a moving object's way, back "
+        "to the path after dodging one, round more of a sensed object), simulated s",
+    )
     clearance: float = Field(
         default=0.3, ge=0, description="extra clearance planned around obstacles, metres"
     )
@@ -426,13 +431,17 @@ class RobotAgent:
 
     def plan(
         self, reason: str, trigger_ns: int | None = None,
-        keep_out: list[BaseGeometry] | None = None,
+        keep_out: list[BaseGeometry] | None = None, on_the_move: bool = False,
     ) -> bool:
         """Plan from here to the mission goal; publish the path. False when no path exists.
 
         ``trigger_ns`` is when what caused the plan was first seen (for latency figures).
         With ``keep_out`` (the ways of moving objects) the plan must keep out of those
         too, or nothing is adopted: the robot keeps its path (and holds before them).
+        ``on_the_move`` (a plan made while moving objects are about, or while driving):
+        the control loop waits for the planner, so its budget is ``reactive_plan_s`` of
+        simulated time (at ``--time-scale K``, a K-th of that in wall time); the
+        planner then returns the best path it has (its roadmap seeds are valid).
         """
         assert self.mission is not None
         self._trigger_ns = trigger_ns if trigger_ns is not None else self.clock.now_ns()
@@ -458,9 +467,11 @@ class RobotAgent:
             start = self._free_start(world)
             if start is None or not world.points_free(goal[None])[0]:
                 continue
+            budget = self.opts.plan_time_limit_s
+            if on_the_move or keep_out is not None:
+                budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
             planner = make_planner(
-                self.opts.planner, seed=self.opts.seed + self.plan_no,
-                time_limit_s=self.opts.plan_time_limit_s,
+                self.opts.planner, seed=self.opts.seed + self.plan_no, time_limit_s=budget,
             )
             res = planner.plan(
                 world, (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
@@ -687,6 +698,7 @@ class RobotAgent:
             cand = p + r * np.column_stack([np.cos(ang), np.sin(ang)])
             ok = world.points_free(cand) & world.segments_valid(np.repeat(p[None], 16, 0), cand)
             out = ~np.asarray(shapely.intersects_xy(corridor, cand[:, 0], cand[:, 1]))
+            ok &= self._clear_of_robots(p, cand)
             good = np.flatnonzero(ok & out)
             if len(good):
                 target = cand[good[0]]
@@ -701,6 +713,17 @@ class RobotAgent:
         return False
 
     aside: bool = False
+
+    def _clear_of_robots(self, p: Array, targets: Array) -> npt.NDArray[np.bool_]:
+        """Which straight moves from ``p`` to ``targets`` keep clear of the other robots'
+        discs where they are now (their radii, ours and a third of the margin)."""
+        segs = shapely.linestrings(
+            np.stack([np.repeat(p[None], len(targets), 0), targets], axis=1))
+        ok = np.ones(len(targets), dtype=bool)
+        for _, o in self.live_others():
+            gap = self.radius + o.pose.radius + self.opts.robot_margin / 3
+            ok &= ~np.asarray(shapely.dwithin(segs, Point(o.pose.x, o.pose.y), gap), dtype=bool)
+        return ok
 
     def tick(self, dt: float) -> None:
         t = self.sim_s()
@@ -750,7 +773,7 @@ class RobotAgent:
             # could cut a corner, so plan from here
             self._left_path = False
             off = LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3
-            if off and not self.plan("off the path after a moving object"):
+            if off and not self.plan("off the path after a moving object", on_the_move=True):
                 self._fail("no path after getting out of a moving object's way")
                 return np.zeros(2)
         if self.state == "yielding" and self.hold_since is None and not self._way_hold:
@@ -762,7 +785,8 @@ class RobotAgent:
             if grown is not None:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
-                if not self.plan("more of a sensed object seen", self.t0_ns + int(t * 1e9)):
+                if not self.plan("more of a sensed object seen", self.t0_ns + int(t * 1e9),
+                                 on_the_move=True):
                     self._fail("goal unreachable: the sensed objects close every way")
                 if self.path is None:
                     return self.brake()
@@ -797,6 +821,11 @@ class RobotAgent:
             self.still_since = None
             self.state = "moving"
         # other robots
+        if (
+            self.aside and self.path is not None
+            and not self._clear_of_robots(self.position, self.path[-1:])[0]
+        ):
+            return self.brake()  # stepping aside: never into another robot (it moved)
         if not self.aside:
             way = self.in_the_way_of()
             if (
