@@ -666,9 +666,11 @@ class RobotAgent:
             here = Point(self.robot.x, self.robot.y)
             if ahead.distance(disc) < gap and disc.distance(here) > 1e-9:
                 return rid, True
-            if _priority_key(o.priority, rid) <= mine or o.pose.state not in (
-                "moving", "planning", "replanning"
-            ):
+            driving = o.pose.state in ("moving", "planning", "replanning") or (
+                # holding short of a moving object's way, or dodging one: still driving
+                o.pose.state == "yielding" and math.hypot(o.pose.vx, o.pose.vy) > 0.2
+            )
+            if _priority_key(o.priority, rid) <= mine or not driving:
                 continue
             theirs = _path_ahead(o, o.pose, self.opts.horizon_s)
             if theirs is not None and ahead.distance(theirs) < gap:
@@ -1240,7 +1242,10 @@ class RobotAgent:
         end = None if duration_s is None else last + duration_s
         while not self.stop_flag.is_set():
             now = self.sim_s()
-            dt = min(max(now - last, 0.0), 5 * period)
+            # a late tick (the machine busy, a plan) moves the robot one and a half
+            # periods at most: it never covers ground its sensors and rules did not
+            # check (it falls behind simulated time instead)
+            dt = min(max(now - last, 0.0), 1.5 * period)
             last = now
             self.tick(dt)
             if end is not None and now >= end:
