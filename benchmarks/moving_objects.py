@@ -13,7 +13,8 @@ For each scenario (a bundled name or a JSON file):
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
-objects and to other robots. A robot run is *clear* when all three are >= 0. Writes
+objects and to other robots, and what keeping clear cost (time, distance against the
+exact optimum with full knowledge). A robot run is *clear* when all three are >= 0. Writes
 ``benchmarks/results/moving_objects.json`` with every run and the totals.
 """
 
@@ -45,7 +46,9 @@ def _scenario_path(name: str) -> Path:
 
 def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
     return [
-        {"id": r["id"], "outcome": r["outcome"], **{k: r[k] for k in KINDS}}
+        {"id": r["id"], "outcome": r["outcome"], **{k: r[k] for k in KINDS},
+         "duration_s": r.get("duration_s"), "distance": r.get("distance"),
+         "optimum": r.get("optimum"), "replans": r.get("replans")}
         for r in summary["robots"]
     ]
 
@@ -91,6 +94,17 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         name = k.removeprefix("min_").removesuffix("_clearance")
         out[f"contacts_{name}"] = sum(r[k] < 0 for r in rr)
         out[f"worst_{name}_m"] = round(min((r[k] for r in rr), default=0.0), 3)
+    # what keeping clear costs: time and distance of the robots that arrived
+    done = [r for r in rr if r["outcome"] == "succeeded" and r.get("duration_s") is not None]
+    if done:
+        dur = sorted(float(r["duration_s"]) for r in done)
+        out["duration_s_median"] = round(dur[len(dur) // 2], 1)
+        out["duration_s_max"] = round(dur[-1], 1)
+        ratio = sorted(float(r["distance"]) / float(r["optimum"]) for r in done
+                       if r.get("optimum") and r.get("distance") is not None)
+        if ratio:
+            out["distance_over_optimum_median"] = round(ratio[len(ratio) // 2], 3)
+            out["distance_over_optimum_max"] = round(ratio[-1], 3)
     return out
 
 
