@@ -461,15 +461,15 @@ class RobotAgent:
         ]
         if keep_out is not None:
             attempts = [(r, [*extra, *keep_out]) for r, extra in attempts[:2]]
+        budget = self.opts.plan_time_limit_s
+        if on_the_move or keep_out is not None:
+            budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
         t0 = time.perf_counter()
         for radius, robots in attempts:
             world = world_from_map(self.map_msg, radius, [*self.sensed, *robots])
             start = self._free_start(world)
             if start is None or not world.points_free(goal[None])[0]:
                 continue
-            budget = self.opts.plan_time_limit_s
-            if on_the_move or keep_out is not None:
-                budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
             planner = make_planner(
                 self.opts.planner, seed=self.opts.seed + self.plan_no, time_limit_s=budget,
             )
@@ -587,7 +587,8 @@ class RobotAgent:
         hits = sweep.hits()
         # a return the map explains, but nearer than the map (and the other robots)
         # would give along that sensor, is something in front of it: fresh too
-        new = ~self.estimator.explained(hits, discs if discs else None)
+        by_map, by_robots = self.estimator.explained_by(hits, discs if discs else None)
+        new = ~(by_map | by_robots)
         new |= self._nearer_than_map(sweep, pose, discs)
         fresh = hits.points[new]
         lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
@@ -597,7 +598,7 @@ class RobotAgent:
         # what escapes keep off: returns the static map does not explain (an object not
         # on the map yet, another robot); those of a shelf are on the map already, and
         # a wide cone's return, placed on its axis, can lie well off the shelf's face
-        self._last_hits = hits.points[new | ~self.estimator.explained(hits, None)]
+        self._last_hits = hits.points[new | ~by_map]
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
@@ -761,8 +762,9 @@ class RobotAgent:
             return np.zeros(2)
         # moving objects: keep out of their way ahead (plan round it, or hold before
         # it), and out of their reach (hold, or get out of it)
-        stop_at = self._keep_off_mover_ways(t)
-        way_out = self.mover_keep_out(stop_at)
+        discs = self._mover_discs()
+        stop_at = self._keep_off_mover_ways(t, discs)
+        way_out = self.mover_keep_out(stop_at, discs)
         if way_out is not None:
             if self.state != "yielding":
                 self.state = "yielding"
@@ -1080,14 +1082,14 @@ class RobotAgent:
             out.append(line.buffer(d.radius + 0.2, quad_segs=4))
         return out
 
-    def _keep_off_mover_ways(self, t: float) -> float | None:
+    def _keep_off_mover_ways(self, t: float, discs: list[Disc]) -> float | None:
         """How far along its path the robot may still go (metres), or None for no limit.
 
         When a moving object's way crosses the path ahead, the robot plans round it
         (tried at most once a second, ``plan(keep_out=...)``); while no such plan
         exists it goes on only to a stop short of the way (by its radius,
         ``robot_margin`` and half a metre), and holds there."""
-        ways = self.mover_ways()
+        ways = self.mover_ways(discs)
         reach = self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead()
         ahead = self.ahead(reach)
         if not ways or ahead is None:
@@ -1134,7 +1136,9 @@ class RobotAgent:
             self._free_cache = (key, world_from_map(self.map_msg, self.radius, self.sensed))
         return self._free_cache[1]
 
-    def mover_keep_out(self, stop_at: float | None = None) -> Escape | None:
+    def mover_keep_out(
+        self, stop_at: float | None = None, discs: list[Disc] | None = None
+    ) -> Escape | None:
         """What to do about the moving objects, or None when the path ahead keeps clear.
 
         The robot's motion along its path ahead (speeding up as the follower would)
@@ -1144,7 +1148,8 @@ class RobotAgent:
         (brake, stay on the path, drive to a point around it and stop there) that
         stays in free space and keeps the largest gap, other robots counted too.
         """
-        discs = self._mover_discs()
+        if discs is None:
+            discs = self._mover_discs()
         if not discs:
             self._left_path = self._left_path or self._escaping
             self._escaping = False
@@ -1176,13 +1181,13 @@ class RobotAgent:
         ]
         world = self._free_world()
         seen = cKDTree(self._last_hits) if len(self._last_hits) else None
-        reach = self.radius + 0.05
+        touch = self.radius + 0.05
 
         def free(q: Array) -> npt.NDArray[np.bool_]:
             """Free on the map, and clear of what the latest sweep saw off the map."""
             ok = world.points_free(q)
             if seen is not None:
-                d, _ = seen.query(q, k=1, distance_upper_bound=reach)
+                d, _ = seen.query(q, k=1, distance_upper_bound=touch)
                 ok &= ~np.isfinite(d)
             return ok
 

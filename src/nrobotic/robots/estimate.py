@@ -147,10 +147,18 @@ class ObjectEstimator:
 
         ``discs`` ``(K, 3)`` are other robots (``cx, cy, r``, metres).
         """
+        by_map, by_discs = self.explained_by(hits, discs)
+        return by_map | by_discs
+
+    def explained_by(
+        self, hits: Hits, discs: npt.ArrayLike | None = None
+    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """For each return: could the known map have made it, and could one of ``discs``?"""
         n = len(hits)
         out = np.zeros(n, dtype=bool)
+        by_discs = np.zeros(n, dtype=bool)
         if n == 0:
-            return out
+            return out, by_discs
         opts = self.options
         tol = opts.known_tolerance_m + opts.sigma_k * hits.sigma
         cone = hits.half_angle > 0
@@ -164,8 +172,8 @@ class ObjectEstimator:
         if len(d):
             centres = shapely.points(d[:, :2])
             dist = shapely.distance(where[:, None], centres[None, :]) - d[None, :, 2]
-            out |= (dist <= tol[:, None]).any(axis=1)
-        return out
+            by_discs = (dist <= tol[:, None]).any(axis=1)
+        return out, by_discs
 
     def add(self, hits: Hits, t_s: float, discs: npt.ArrayLike | None = None) -> int:
         """Keep the returns of a sweep at time ``t_s`` (seconds) the known map lacks.
