@@ -30,7 +30,7 @@ class ScenarioError(NroboticError):
         self.field = field
         self.reason = reason
         where = f"{source}: " if source else ""
-        super().__init__(f"{where}{field}: {reason}")
+        super().__init__(_one_line(f"{where}{field}: {reason}"))
 
 
 class PlanningError(NroboticError):
@@ -82,3 +82,8 @@ class MessageRefused(RecordingError):
         self.key = key
         self.reason = reason
         super().__init__(f"key {key}: {reason}")
+
+
+def _one_line(text: str) -> str:
+    """``text`` with every control character (a newline in a user's key or id) escaped."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)

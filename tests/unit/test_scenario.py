@@ -169,6 +169,13 @@ CASES: list[tuple[str, dict[str, Any], str, str]] = [
         "duplicate robot id 'a'",
     ),
     ("unknown-top-level-field", base(colour="red"), "colour", "unknown field"),
+    (
+        "unknown-field-with-a-newline",
+        base(hidden_obstacles=[{"\n": None}]),
+        'hidden_obstacles[0]."\\n"',
+        "unknown field",
+    ),
+    ("unknown-field-with-a-space", base(**{"bad key": 1}), '"bad key"', "unknown field"),
     ("misspelt-top-level-field", base(obstacle=[]), "obstacle", "did you mean 'obstacles'"),
     (
         "unknown-nested-field",
@@ -250,6 +257,12 @@ def test_invalid_document(tmp_path: Path, doc: dict[str, Any], field: str, reaso
     err = load_error(write_json(tmp_path, doc))
     assert err.field == field
     assert reason in err.reason
+
+
+def test_a_control_character_in_an_id_stays_on_one_line(tmp_path: Path) -> None:
+    doc = base(obstacles=[{"id": "a\nb", "polygon": SQUARE}, {"id": "a\nb", "polygon": SQUARE}])
+    err = load_error(write_json(tmp_path, doc))
+    assert "\n" not in str(err) and "a\\nb" in str(err)
 
 
 def test_valid_documents_of_the_cases_load(tmp_path: Path) -> None:

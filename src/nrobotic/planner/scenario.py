@@ -312,15 +312,20 @@ def _check_point(
             )
 
 
+def _name(part: str) -> str:
+    """A field name as a message shows it: JSON-quoted unless it is a plain word."""
+    return part if re.fullmatch(r"\w+", part, re.ASCII) else json.dumps(part)
+
+
 def _loc(loc: tuple[int | str, ...]) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
         elif not out:
-            out = str(part)
+            out = _name(str(part))
         else:
-            out += f".{part}"
+            out += f".{_name(str(part))}"
     return out or "scenario"
 
 
