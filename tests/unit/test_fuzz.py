@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import random
 from pathlib import Path
 from typing import Any
@@ -39,8 +40,9 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / 
 
 
 def fuzz(n: int) -> settings:
-    """``n`` examples, no per-example deadline (a shared machine), fixtures allowed."""
-    return settings(max_examples=n, deadline=None,
+    """``n`` examples (times ``$FUZZ_SCALE`` for a deeper search by hand), no per-example
+    deadline (a shared machine), fixtures allowed."""
+    return settings(max_examples=n * int(os.environ.get("FUZZ_SCALE", "1")), deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                            HealthCheck.function_scoped_fixture])
 
