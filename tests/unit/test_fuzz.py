@@ -250,7 +250,11 @@ def test_fuzzed_obstacle_reports_change_the_map_only_when_valid() -> None:
     assert coord.map.version == v + 1  # the map service still merges valid reports
     assert changed >= 1
     assert "before" in _mission_ids(bus)
-    assert _submit(bus, _dumps({"goal": [45, 5]})).ok
+    # the coordinator still takes missions: one to a point the reports left free
+    taken = shapely.union_all(list(coord.map._geoms.values()))
+    free = next([float(x), float(y)] for x in range(5, 100, 10) for y in range(5, 100, 10)
+                if taken.distance(shapely.Point(x, y)) > 2.0)
+    assert _submit(bus, _dumps({"goal": free})).ok
 
 
 # -- scenario files ------------------------------------------------------------------
