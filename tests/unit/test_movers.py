@@ -248,3 +248,61 @@ def test_escape_prefers_to_end_out_of_a_way() -> None:
     above = escape(p, v, None, disc, free, 0.5, 3.0, 2.0, 1.0,
                    prefer_end=lambda q: q[:, 1] > 0.5)
     assert above.target is not None and above.target[1] > 0.5 and above.gap > 0
+
+
+def test_a_sighting_of_a_wide_face_is_no_surer_than_part_of_its_width() -> None:
+    """Precise infrared returns spread over a 3 m face: the face is sure, its centre is
+    not, since the part the beams catch shifts from sweep to sweep. A track of an object
+    standing still, caught on one end of its face and then the other, does not take
+    that shift for a velocity it knows."""
+    from nrobotic.robots.agent import _clusters
+
+    def sighting(ys: list[float]) -> Sighting:
+        pts = np.array([[10.0, y] for y in ys])
+        dirs = pts / np.linalg.norm(pts, axis=1)[:, None]
+        rng = np.linalg.norm(pts, axis=1)
+        covs = return_covariances(dirs, rng, 0.005 * rng, np.zeros(len(pts)))
+        (s,) = _clusters(pts, 3.0, np.ones(len(pts), dtype=bool), 0.3, covs,
+                         np.zeros(len(pts)), viewer=np.zeros(2))
+        return s
+
+    s = sighting([-1.5, -0.5, 0.5, 1.5])
+    # across the line of sight (y) at least the floor; along it (x) the ranges decide
+    assert s.cov[1, 1] >= (0.3 * (s.radius - 0.3)) ** 2 - 1e-9 and s.cov[0, 0] < 0.01
+    tracks = MoverTracks(memory_s=1.0)
+    for k in range(12):
+        tracks.update(0.1 * k, [sighting([-1.5, -0.5, 0.5] if k % 4 < 2 else [-0.5, 0.5, 1.5])])
+    (trk,) = tracks.tracks
+    assert not (trk.known and float(np.linalg.norm(trk.velocity)) >= 0.5)
+
+
+def test_gap_counts_the_motion_turned_by_its_spread() -> None:
+    """An object heading past the robot, its heading known to ``spread`` only: the
+    gap is the smaller one of the headings turned that much to either side."""
+    traj = np.tile(np.array([5.0, 3.0]), (1, 40, 1))  # standing at (5, 3) for 4 s
+    sure = min_gap(traj, [Disc(10.0, 0.0, -3.0, 0.0, 1.0)], 0.5, 0.1)
+    fan = min_gap(traj, [Disc(10.0, 0.0, -3.0, 0.0, 1.0, spread=1.5)], 0.5, 0.1)
+    assert sure[0] == pytest.approx(1.5, abs=0.05)
+    assert fan[0] < sure[0] - 1.0
+
+
+def test_escape_does_not_run_into_a_tracked_object_standing_still() -> None:
+    """A pallet the robot took for a moving object (its track is known and still) is
+    somewhere the escape does not end or pass, even though the map is free there."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        t0 = agent.sim_s()
+        for k in range(12):  # the still object up and behind, where the robot would flee
+            agent.tracks.update(t0 + 0.1 * k, [Sighting(6.5, 13.5, 1.0, np.eye(2) * 0.01)])
+        clock.advance(1.1)
+        (still,) = agent.tracks.tracks
+        assert still.known and float(np.linalg.norm(still.velocity)) < 0.5
+        # something coming fast from the right, a little below the robot's line
+        discs = [Disc(16.0, 9.6, -4.0, 0.0, 1.0, sure=True)]
+        out = agent.mover_keep_out(discs=discs)
+        assert out is not None and out.target is not None
+        reach = still.radius + agent.opts.mover_extent + agent.radius
+        assert float(np.linalg.norm(out.target - still.at(agent.sim_s()))) >= reach
+    finally:
+        agent.stop()

@@ -603,7 +603,7 @@ class RobotAgent:
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
-                                lateral=lateral)
+                                lateral=lateral, viewer=self.position)
         self._track_movers(t)
         self._publish_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
@@ -1030,6 +1030,7 @@ class RobotAgent:
             c = trk.at(t)
             vx, vy = float(trk.velocity[0]), float(trk.velocity[1])
             sure = False
+            spread = 0.0
             if trk.known or from_other:
                 speed = math.hypot(vx, vy)
                 if speed < 0.5:
@@ -1037,6 +1038,8 @@ class RobotAgent:
                 grow, grow_s = 0.15, 1e9
                 u = trk.velocity / speed
                 sure = speed - 2.0 * math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0)) >= 0.5
+                across = np.array([-u[1], u[0]])
+                spread = math.sqrt(max(float(across @ trk.cov[2:, 2:] @ across), 0.0))
             else:
                 # not known yet: assume it comes straight at the robot, unless its motion
                 # along the line of sight (which the ranges pin down within a few sweeps,
@@ -1053,7 +1056,7 @@ class RobotAgent:
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
-                            trk.radius + self.opts.mover_extent, grow, grow_s, sure))
+                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread))
         return out
 
     def mover_ways(
@@ -1182,13 +1185,26 @@ class RobotAgent:
         world = self._free_world()
         seen = cKDTree(self._last_hits) if len(self._last_hits) else None
         touch = self.radius + 0.05
+        # tracks that stand still are objects to drive round, not to dodge (one the
+        # robot already stands within is left to the other checks)
+        t = self.sim_s()
+        still = [
+            (c, r) for c, r in (
+                (trk.at(t), trk.radius + self.opts.mover_extent + self.radius)
+                for trk in self.tracks.tracks
+                if trk.known and float(np.linalg.norm(trk.velocity)) < 0.5
+            ) if float(np.linalg.norm(c - p)) >= r
+        ]
 
         def free(q: Array) -> npt.NDArray[np.bool_]:
-            """Free on the map, and clear of what the latest sweep saw off the map."""
+            """Free on the map, clear of what the latest sweep saw off the map and of
+            the tracked objects that stand still."""
             ok = world.points_free(q)
             if seen is not None:
                 d, _ = seen.query(q, k=1, distance_upper_bound=touch)
                 ok &= ~np.isfinite(d)
+            for c, r in still:
+                ok &= np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) >= r
             return ok
 
         ways = self.mover_ways(discs, standing_in=True)
@@ -1265,14 +1281,17 @@ class RobotAgent:
 
 def _clusters(
     points: Array, link_m: float, moving: npt.NDArray[np.bool_], min_moving: float,
-    covs: Array, lateral: Array,
+    covs: Array, lateral: Array, viewer: Array | None = None, shape_frac: float = 0.3,
 ) -> list[Sighting]:
     """Single-linkage groups of ``points`` of which at least ``min_moving`` are ``moving``,
     as sightings. Two returns are linked within ``link_m`` plus the larger of their
     ``lateral`` spreads (a sonar cone's arc at range is metres wide, so one object
     seen by neighbouring cones gives returns that far apart). The centre is the
     returns' mean weighted by their information (``covs``): a narrow infrared beam
-    counts far more than a sonar cone across its line of sight."""
+    counts far more than a sonar cone across its line of sight. Across the line of
+    sight from ``viewer`` (each way without one) the centre's variance is at least
+    ``(shape_frac · half-width)²``, since which part of a wide object's face the
+    returns come from changes from sweep to sweep; the range to the face does not."""
     if len(points) == 0 or not moving.any():
         return []
     from scipy.sparse import coo_matrix
@@ -1298,6 +1317,17 @@ def _clusters(
         cov = np.linalg.inv(w / len(g))
         spread = np.linalg.norm(g - c, axis=1) - 0.5 * lateral[mask]
         r = max(float(spread.max()), 0.3) + 0.3
+        # the returns come from whichever part of the object's face the sensors
+        # caught, which shifts from sweep to sweep: across the line of sight its
+        # centre is no surer than a fraction of its half-width, however precise
+        # each return is
+        floor = (shape_frac * (r - 0.3)) ** 2
+        los = None if viewer is None else c - viewer
+        if los is not None and float(np.linalg.norm(los)) > 1e-6:
+            across = np.array([-los[1], los[0]]) / float(np.linalg.norm(los))
+            cov = cov + floor * np.outer(across, across)
+        else:
+            cov = cov + floor * np.eye(2)
         out.append(Sighting(float(c[0]), float(c[1]), r, cov))
     return out
 

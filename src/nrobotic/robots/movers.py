@@ -14,7 +14,9 @@ candidate motions (brake, keep to the path, drive to and stop at points around i
 drops those that leave the free space, puts first those that keep clear of the other
 robots (whose motion is known far better), and keeps the one whose smallest
 predicted gap to every moving object is largest, preferring the path's direction
-when several keep the full margin.
+when several keep the full margin. An object's heading is only as sure as its
+track: the gap counts it turned by its uncertainty to either side too
+(``Disc.spread``).
 """
 
 from __future__ import annotations
@@ -180,6 +182,13 @@ class Disc:
     grow_s: float = 1e9
     #: its motion is sure: the speed, less two standard deviations, is still 0.5 m/s
     sure: bool = False
+    #: standard deviation of its velocity across its heading, m/s: :func:`min_gap` also
+    #: tries the velocity turned that far (times ``FAN_SIGMAS``) to either side
+    spread: float = 0.0
+
+
+#: how many standard deviations of ``Disc.spread`` the velocity hypotheses lie apart
+FAN_SIGMAS = 1.5
 
 
 def rollout_targets(
@@ -235,12 +244,29 @@ def min_gap(
     best = np.full(c, np.inf)
     t = dt * np.arange(1, steps + 1)
     for d in discs:
-        cx = d.x + d.vx * t
-        cy = d.y + d.vy * t
         rad = d.radius + d.grow * np.minimum(t, d.grow_s)
-        gap = np.hypot(traj[:, :, 0] - cx, traj[:, :, 1] - cy) - rad - own_radius
-        best = np.minimum(best, (gap + discount * t).min(axis=1))
+        for vx, vy in _velocity_fan(d):
+            cx = d.x + vx * t
+            cy = d.y + vy * t
+            gap = np.hypot(traj[:, :, 0] - cx, traj[:, :, 1] - cy) - rad - own_radius
+            best = np.minimum(best, (gap + discount * t).min(axis=1))
     return best
+
+
+def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
+    """The disc's velocity, and with a ``spread`` also the velocity moved
+    ``FAN_SIGMAS`` standard deviations across its heading to either side (the
+    speed kept): a sonar pins an object's motion along the line of sight long
+    before the motion across it."""
+    speed = math.hypot(d.vx, d.vy)
+    if d.spread <= 0 or speed < 1e-6:
+        return [(d.vx, d.vy)]
+    ang = min(math.atan2(FAN_SIGMAS * d.spread, speed), math.pi / 3)
+    out = [(d.vx, d.vy)]
+    for a in (ang, -ang):
+        ca, sa = math.cos(a), math.sin(a)
+        out.append((d.vx * ca - d.vy * sa, d.vx * sa + d.vy * ca))
+    return out
 
 
 @dataclass(frozen=True)
