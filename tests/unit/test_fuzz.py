@@ -252,8 +252,10 @@ def test_fuzzed_obstacle_reports_change_the_map_only_when_valid() -> None:
     assert "before" in _mission_ids(bus)
     # the coordinator still takes missions: one to a point the reports left free
     taken = shapely.union_all(list(coord.map._geoms.values()))
-    free = next([float(x), float(y)] for x in range(5, 100, 10) for y in range(5, 100, 10)
-                if taken.distance(shapely.Point(x, y)) > 2.0)
+    x0, y0, x1, y1 = coord.map.bounds
+    grid = [[x0 + (x1 - x0) * (i + 0.5) / 10, y0 + (y1 - y0) * (j + 0.5) / 10]
+            for i in range(10) for j in range(10)]
+    free = next(q for q in grid if taken.is_empty or taken.distance(shapely.Point(q)) > 2.0)
     assert _submit(bus, _dumps({"goal": free})).ok
 
 
