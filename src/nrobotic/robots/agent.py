@@ -25,6 +25,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -73,6 +74,8 @@ from nrobotic.robots.movers import (
 )
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
 
+#: the messages robots send about themselves (each names its robot_id)
+_Sent = TypeVar("_Sent", Pose, PathMsg, MoversMsg)
 Array = npt.NDArray[np.float64]
 
 
@@ -282,12 +285,17 @@ class RobotAgent:
                 self._map_geoms = None
                 self._map_changed = True
 
-    def _on_pose(self, key: str, payload: bytes) -> None:
+    def _from_other(self, model: type[_Sent], payload: bytes) -> _Sent | None:
+        """A message another robot sent, or None (malformed, or this robot's own)."""
         try:
-            pose = decode(Pose, payload)
+            msg = decode(model, payload)
         except ValidationError:
-            return
-        if pose.robot_id == self.id:
+            return None
+        return None if msg.robot_id == self.id else msg
+
+    def _on_pose(self, key: str, payload: bytes) -> None:
+        pose = self._from_other(Pose, payload)
+        if pose is None:
             return
         with self.lock:
             if pose.robot_id in self.gone:
@@ -311,11 +319,8 @@ class RobotAgent:
                 self.others.pop(rid, None)
 
     def _on_path(self, key: str, payload: bytes) -> None:
-        try:
-            msg = decode(PathMsg, payload)
-        except ValidationError:
-            return
-        if msg.robot_id == self.id:
+        msg = self._from_other(PathMsg, payload)
+        if msg is None:
             return
         with self.lock:
             o = self.others.get(msg.robot_id)
@@ -323,13 +328,8 @@ class RobotAgent:
                 o.path = [tuple(p) for p in msg.points]  # type: ignore[misc]
 
     def _on_movers(self, key: str, payload: bytes) -> None:
-        if not self.opts.share_movers:
-            return
-        try:
-            msg = decode(MoversMsg, payload)
-        except ValidationError:
-            return
-        if msg.robot_id == self.id:
+        msg = self._from_other(MoversMsg, payload) if self.opts.share_movers else None
+        if msg is None:
             return
         with self.lock:
             old = self.shared.get(msg.robot_id)
@@ -1018,12 +1018,11 @@ class RobotAgent:
             tracks = []
             for trk, from_other in ranked:
                 c = trk.at(t)
-                same = [
-                    k for k, o in tracks
-                    if (from_other or o) and float(np.linalg.norm(k.at(t) - c))
+                if not any(
+                    (from_other or o) and float(np.linalg.norm(k.at(t) - c))
                     < k.radius + trk.radius + 1.5
-                ]
-                if not same:
+                    for k, o in tracks
+                ):
                     tracks.append((trk, from_other))
         out = []
         for trk, from_other in tracks:
@@ -1188,13 +1187,12 @@ class RobotAgent:
         # tracks that stand still are objects to drive round, not to dodge (one the
         # robot already stands within is left to the other checks)
         t = self.sim_s()
-        still = [
-            (c, r) for c, r in (
-                (trk.at(t), trk.radius + self.opts.mover_extent + self.radius)
-                for trk in self.tracks.tracks
-                if trk.known and float(np.linalg.norm(trk.velocity)) < 0.5
-            ) if float(np.linalg.norm(c - p)) >= r
-        ]
+        still = []
+        for trk in self.tracks.tracks:
+            if trk.known and float(np.linalg.norm(trk.velocity)) < 0.5:
+                c, r = trk.at(t), trk.radius + o.mover_extent + self.radius
+                if float(np.linalg.norm(c - p)) >= r:
+                    still.append((c, r))
 
         def free(q: Array) -> npt.NDArray[np.bool_]:
             """Free on the map, clear of what the latest sweep saw off the map and of
@@ -1211,10 +1209,10 @@ class RobotAgent:
 
         def out_of_ways(q: Array) -> npt.NDArray[np.bool_]:
             """Out of every moving object's way (by the robot's radius)."""
+            pts = shapely.points(q)
             inside = np.zeros(len(q), dtype=bool)
             for w in ways:
-                inside |= np.asarray(
-                    shapely.dwithin(w, shapely.points(q), self.radius), dtype=bool)
+                inside |= np.asarray(shapely.dwithin(w, pts, self.radius), dtype=bool)
             return ~inside
 
         out = escape(
@@ -1322,9 +1320,10 @@ def _clusters(
         # centre is no surer than a fraction of its half-width, however precise
         # each return is
         floor = (shape_frac * (r - 0.3)) ** 2
-        los = None if viewer is None else c - viewer
-        if los is not None and float(np.linalg.norm(los)) > 1e-6:
-            across = np.array([-los[1], los[0]]) / float(np.linalg.norm(los))
+        los = np.zeros(2) if viewer is None else c - viewer
+        dist = float(np.linalg.norm(los))
+        if dist > 1e-6:
+            across = np.array([-los[1], los[0]]) / dist
             cov = cov + floor * np.outer(across, across)
         else:
             cov = cov + floor * np.eye(2)

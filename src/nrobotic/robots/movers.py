@@ -22,7 +22,7 @@ track: the gap counts it turned by its uncertainty to either side too
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -294,7 +294,7 @@ def escape(
     robots: list[Disc] | None = None,
     robot_gap: float = 0.2,
     discount: float = 0.0,
-    prefer_end: object = None,
+    prefer_end: Callable[[Array], npt.NDArray[np.bool_]] | None = None,
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
@@ -337,7 +337,6 @@ def escape(
         if (clear & ok).any():
             ok = ok & clear
     if prefer_end is not None:
-        assert callable(prefer_end)
         good = np.asarray(prefer_end(traj[:, -1]), dtype=bool)
         if (good & ok).any():
             ok = ok & good
