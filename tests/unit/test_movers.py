@@ -306,3 +306,37 @@ def test_escape_does_not_run_into_a_tracked_object_standing_still() -> None:
         assert float(np.linalg.norm(out.target - still.at(agent.sim_s()))) >= reach
     finally:
         agent.stop()
+
+
+def test_escape_is_not_closed_by_the_returns_of_the_moving_object_itself() -> None:
+    """The returns of the object bearing down on the robot lie next to it: they close no
+    way out (the object moves on, and its disc counts it), so the robot gets away rather
+    than standing in front of it."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        disc = Disc(12.4, 10.0, -3.0, 0.0, 2.0, sure=True)
+        face = np.array([[10.4, 10.0 + dy] for dy in (-0.6, -0.3, 0.0, 0.3, 0.6)])
+        agent._last_hits = face  # its face, within the robot's reach of where it stands
+        out = agent.mover_keep_out(discs=[disc])
+        assert out is not None and out.kind == "aside"
+        assert float(np.linalg.norm(out.command)) > 1.0
+    finally:
+        agent.stop()
+
+
+def test_escape_passes_near_an_unexplained_return_rather_than_stand_still() -> None:
+    """When every way out, braking too, passes near some return the map does not explain
+    (a wide cone's return can lie a metre off a shelf's face), the robot still gets out
+    of the way: its map's free space is the last word."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        disc = Disc(16.0, 10.0, -2.0, 0.0, 1.0, sure=True)
+        ring = 10.0 + 0.45 * np.column_stack([np.cos(np.linspace(0, 6.2, 24)),
+                                             np.sin(np.linspace(0, 6.2, 24))])
+        agent._last_hits = ring  # all round the robot, far from the object
+        out = agent.mover_keep_out(discs=[disc])
+        assert out is not None and out.kind == "aside"
+    finally:
+        agent.stop()

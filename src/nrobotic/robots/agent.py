@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -1182,7 +1183,13 @@ class RobotAgent:
             for _, ot in self.live_others()
         ]
         world = self._free_world()
-        seen = cKDTree(self._last_hits) if len(self._last_hits) else None
+        # returns of the moving objects themselves close no way out: they move on, and
+        # the gaps to their discs already count them
+        hits = self._last_hits
+        for d in discs:
+            if len(hits):
+                hits = hits[np.hypot(hits[:, 0] - d.x, hits[:, 1] - d.y) > d.radius]
+        seen = cKDTree(hits) if len(hits) else None
         touch = self.radius + 0.05
         # tracks that stand still are objects to drive round, not to dodge (one the
         # robot already stands within is left to the other checks)
@@ -1194,15 +1201,19 @@ class RobotAgent:
                 if float(np.linalg.norm(c - p)) >= r:
                     still.append((c, r))
 
-        def free(q: Array) -> npt.NDArray[np.bool_]:
-            """Free on the map, clear of what the latest sweep saw off the map and of
-            the tracked objects that stand still."""
+        def on_map(q: Array) -> npt.NDArray[np.bool_]:
+            """Free on the map and clear of the tracked objects that stand still."""
             ok = world.points_free(q)
+            for c, r in still:
+                ok &= np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) >= r
+            return ok
+
+        def free(q: Array) -> npt.NDArray[np.bool_]:
+            """As ``on_map``, and clear of what the latest sweep saw off the map."""
+            ok = on_map(q)
             if seen is not None:
                 d, _ = seen.query(q, k=1, distance_upper_bound=touch)
                 ok &= ~np.isfinite(d)
-            for c, r in still:
-                ok &= np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) >= r
             return ok
 
         ways = self.mover_ways(discs, standing_in=True)
@@ -1215,12 +1226,20 @@ class RobotAgent:
                 inside |= np.asarray(shapely.dwithin(w, pts, self.radius), dtype=bool)
             return ~inside
 
-        out = escape(
-            p, v, pts, discs, free, self.radius,
-            self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
-            horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
-            prefer_end=out_of_ways if ways else None,
-        )
+        def choose(free: Callable[[Array], npt.NDArray[np.bool_]]) -> Escape:
+            return escape(
+                p, v, pts, discs, free, self.radius,
+                self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
+                horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
+                prefer_end=out_of_ways if ways else None,
+            )
+
+        out = choose(free)
+        if out.kind == "none":
+            # every way out, braking too, passes near a return the sweep saw off the map
+            # (a wide cone's return can lie a metre off a shelf): standing still in front
+            # of a moving object is worse than passing near such a return
+            out = choose(on_map)
         self._escape_target = out.target
         self.last_escape = out
         return out
