@@ -63,6 +63,7 @@ from nrobotic.platform.mapservice import GlobalMap, world_from_map
 from nrobotic.robots.estimate import ObjectEstimator
 from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
+from nrobotic.robots.lanes import Lanes
 from nrobotic.robots.movers import (
     Disc,
     Escape,
@@ -125,6 +126,11 @@ class AgentOptions(BaseModel):
         default=6.0, ge=0,
         description="a moving object's way: where its motion takes it in this time, kept "
         "out of when planning (0: off), s",
+    )
+    lane_dash_m: float = Field(
+        default=6.0, ge=0,
+        description="plans keep out of the lanes where moving objects were seen driving, cut "
+        "into dashes this long with gaps to cross them through (0: off), metres",
     )
     share_movers: bool = Field(
         default=True,
@@ -235,6 +241,8 @@ class RobotAgent:
         self.shared: dict[str, MoversMsg] = {}
         self._movers_published = False
         self._last_way_plan = -1e9
+        self.lanes = Lanes()
+        self._last_lane_plan = -1e9
         self._way_hold = False
         self._escaping = False
         self._left_path = False
@@ -433,12 +441,15 @@ class RobotAgent:
     def plan(
         self, reason: str, trigger_ns: int | None = None,
         keep_out: list[BaseGeometry] | None = None, on_the_move: bool = False,
+        lanes_only: bool = False,
     ) -> bool:
         """Plan from here to the mission goal; publish the path. False when no path exists.
 
         ``trigger_ns`` is when what caused the plan was first seen (for latency figures).
         With ``keep_out`` (the ways of moving objects) the plan must keep out of those
         too, or nothing is adopted: the robot keeps its path (and holds before them).
+        A plan keeps out of the moving objects' lanes (:meth:`lane_keep_out`) if it can,
+        and with ``lanes_only`` must (or nothing is adopted).
         ``on_the_move`` (a plan made while moving objects are about, or while driving):
         the control loop waits for the planner, so its budget is ``reactive_plan_s`` of
         simulated time (at ``--time-scale K``, a K-th of that in wall time); the
@@ -446,7 +457,11 @@ class RobotAgent:
         """
         assert self.mission is not None
         self._trigger_ns = trigger_ns if trigger_ns is not None else self.clock.now_ns()
-        if keep_out is None:
+        lanes = self.lane_keep_out()
+        if lanes_only and not lanes:
+            return False
+        tentative = keep_out is not None or lanes_only
+        if not tentative:
             self._begin_plan(reason)
         goal = np.array(self.mission.goal, dtype=float)
         still = [
@@ -462,8 +477,13 @@ class RobotAgent:
         ]
         if keep_out is not None:
             attempts = [(r, [*extra, *keep_out]) for r, extra in attempts[:2]]
+        if lanes_only:
+            attempts = [(r, [*extra, *lanes]) for r, extra in attempts[:2]]
+        elif lanes:
+            # first a path that only crosses the lanes of moving objects
+            attempts = [(attempts[0][0], [*attempts[0][1], *lanes]), *attempts]
         budget = self.opts.plan_time_limit_s
-        if on_the_move or keep_out is not None:
+        if on_the_move or tentative:
             budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
         t0 = time.perf_counter()
         for radius, robots in attempts:
@@ -481,7 +501,7 @@ class RobotAgent:
                 pts = np.asarray(res.path, dtype=float)
                 if np.linalg.norm(pts[0] - self.position) > 1e-9:
                     pts = np.vstack([self.position, pts])
-                if keep_out is not None:
+                if tentative:
                     self._begin_plan(reason)
                 self._adopt(pts, res.planner, (time.perf_counter() - t0) * 1e3, reason)
                 return True
@@ -764,6 +784,7 @@ class RobotAgent:
         # moving objects: keep out of their way ahead (plan round it, or hold before
         # it), and out of their reach (hold, or get out of it)
         discs = self._mover_discs()
+        self._keep_to_lane_crossings(t, discs)
         stop_at = self._keep_off_mover_ways(t, discs)
         way_out = self.mover_keep_out(stop_at, discs)
         if way_out is not None:
@@ -1126,6 +1147,44 @@ class RobotAgent:
             self.state = "yielding"
             self.event("yielding", "holding before a moving object's way")
         return stop_at
+
+    def lane_gap_m(self) -> float:
+        """Width of the gaps between a lane's dashes: room for this robot to cross,
+        with the planned clearance each side and a metre to spare."""
+        return 2.0 * (self.radius + self.opts.clearance) + 1.0
+
+    def lane_keep_out(self) -> list[Polygon]:
+        """The dashes of the lanes (``lane_dash_m``) less those this robot stands in or
+        its goal lies in (a plan must start and end somewhere)."""
+        if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
+            return []
+        ends = [Point(self.robot.x, self.robot.y)]
+        if self.mission is not None:
+            ends.append(Point(*self.mission.goal))
+        room = self.radius + self.opts.clearance + 0.3
+        return [
+            d for d in self.lanes.dashes(self.opts.lane_dash_m, self.lane_gap_m())
+            if not any(d.distance(e) < room for e in ends)
+        ]
+
+    def _keep_to_lane_crossings(self, t: float, discs: list[Disc]) -> None:
+        """Remember where the moving objects whose motion is sure drive (their lanes);
+        when the path ahead runs into a lane's dash, plan again to cross the lanes
+        through their gaps (at most every 2 s; adopted only if such a path exists)."""
+        if self.opts.lane_dash_m <= 0:
+            return
+        for d in discs:
+            if d.sure:
+                self.lanes.add(d.x, d.y, d.vx, d.vy, d.radius)
+        if t - self._last_lane_plan < 2.0:
+            return
+        lanes = self.lane_keep_out()
+        ahead = self.ahead(self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead())
+        if not lanes or ahead is None or not any(ahead.intersects(d) for d in lanes):
+            return
+        self._last_lane_plan = t
+        self.plan("the path runs along a moving object's lane", lanes_only=True,
+                  on_the_move=True)
 
     def _release_way_hold(self) -> None:
         if self._way_hold:
