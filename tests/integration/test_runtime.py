@@ -81,9 +81,9 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["min_moving_clearance"] >= 0, r  # the patrolling cart never reaches one
 
 
-@pytest.mark.xfail(reason="the forklift can still reach a robot in or at the edge of the main "
-                   "aisle whose track of it is still young (robot runs in contact: about 1 in 9 "
-                   "as processes; benchmarks/results/moving_objects.json)", strict=False)
+@pytest.mark.xfail(reason="the forklift can still reach a robot in the main aisle whose track "
+                   "of it is still young (robot runs in contact: about 1 in 7 as processes; "
+                   "benchmarks/results/moving_objects.json)", strict=False)
 def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
     # at --time-scale 2: six robot processes at 5x keep two cores busy, and late control
     # ticks make contacts far likelier (docs/architecture.md, "Time scale and load")
