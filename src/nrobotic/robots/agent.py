@@ -60,7 +60,7 @@ from nrobotic.planner import make_planner
 from nrobotic.planner.scenario import RobotSpec, Scenario
 from nrobotic.planner.world import World, path_length
 from nrobotic.platform.mapservice import GlobalMap, world_from_map
-from nrobotic.robots.estimate import ObjectEstimator
+from nrobotic.robots.estimate import ObjectEstimator, linked_groups
 from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
 from nrobotic.robots.lanes import Lanes
@@ -1179,8 +1179,10 @@ class RobotAgent:
         if t - self._last_lane_plan < 2.0:
             return
         lanes = self.lane_keep_out()
+        if not lanes:
+            return
         ahead = self.ahead(self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead())
-        if not lanes or ahead is None or not any(ahead.intersects(d) for d in lanes):
+        if ahead is None or not any(ahead.intersects(d) for d in lanes):
             return
         self._last_lane_plan = t
         self.plan("the path runs along a moving object's lane", lanes_only=True,
@@ -1370,17 +1372,12 @@ def _clusters(
     returns come from changes from sweep to sweep; the range to the face does not."""
     if len(points) == 0 or not moving.any():
         return []
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     reach = link_m + float(lateral.max(initial=0.0))
     pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
     if len(pairs):
         d = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1)
         pairs = pairs[d <= link_m + np.maximum(lateral[pairs[:, 0]], lateral[pairs[:, 1]])]
-    n = len(points)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
+    labels = linked_groups(len(points), pairs)
     info = np.linalg.inv(covs)
     out = []
     for lab in np.unique(labels):

@@ -238,8 +238,7 @@ class ObjectEstimator:
         pairs = cKDTree(self._points).query_pairs(
             self.options.cluster_distance_m, output_type="ndarray"
         )
-        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-        _, labels = connected_components(graph, directed=False)
+        labels = linked_groups(n, pairs)
         order = np.argsort(labels, kind="stable")
         cuts = np.flatnonzero(np.diff(labels[order])) + 1
         return [g for g in np.split(order, cuts) if len(g) >= self.options.min_points]
@@ -335,3 +334,11 @@ def blocks_path(
         distance=float(seg_len[:k].sum() + along),
         obstacle=int(which[j]),
     )
+
+
+def linked_groups(n: int, pairs: npt.NDArray[np.intp]) -> npt.NDArray[np.int32]:
+    """The group label of each of ``n`` points, two points being in one group when a
+    chain of ``pairs`` (index pairs, ``(K, 2)``) links them: single linkage."""
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return np.asarray(labels, dtype=np.int32)

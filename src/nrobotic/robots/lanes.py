@@ -20,11 +20,11 @@ import math
 import numpy as np
 import numpy.typing as npt
 import shapely
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
+
+from nrobotic.robots.estimate import linked_groups
 
 Array = npt.NDArray[np.float64]
 
@@ -69,11 +69,9 @@ class Lanes:
         pts = self._pts
         if len(pts):
             pairs = cKDTree(pts[:, :2]).query_pairs(self.link_m, output_type="ndarray")
-            n = len(pts)
-            graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) \
-                if len(pairs) else coo_matrix((n, n))
-            _, label = connected_components(graph, directed=False)
+            label = linked_groups(len(pts), pairs)
             period = dash_m + gap_m
+            half = self.spacing_m * 0.6
             for lab in np.unique(label):
                 idx = np.flatnonzero(label == lab)  # in the order they were seen
                 if len(idx) < self.min_points:
@@ -87,12 +85,8 @@ class Lanes:
                 keep = np.mod(along, period) < dash_m
                 if not keep.any():
                     continue
-                half = self.spacing_m * 0.6
-                cells = [
-                    _strip(p[:2], u, half, p[3]) for p in lane[keep]
-                ]
-                merged = shapely.union_all(cells)
-                out.extend(_polygons(merged))
+                cells = [_strip(p[:2], u, half, p[3]) for p in lane[keep]]
+                out.extend(_polygons(shapely.union_all(cells)))
         self._cache = (key, out)
         return out
 
