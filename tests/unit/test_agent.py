@@ -194,3 +194,31 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
         assert worst > 1.0
     finally:
         sim.close()
+
+
+def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
+    """A robot that stopped inside the inflated margin of an object it just reported,
+    between that object and another: the nearest point of the free space lies on a
+    sliver between the two margins, with no room for the robot. The start is taken
+    from where there is room (here beyond the objects' ends) instead of failing."""
+    from shapely.geometry import box
+
+    from nrobotic.planner.world import World
+
+    scn = parse_scenario({
+        "name": "sliver", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "r", "start": [10, 10], "radius": 0.5, "max_speed": 3.0}],
+    })
+    sim = Sim(scn)
+    try:
+        agent = sim.agents[0]
+        r = agent.radius
+        # the two margins meet, but for a sliver 1e-7 m wide, at x = 10.4
+        boxes = [box(8.0, 9.2, 9.9, 10.8), box(9.9 + 2 * r + 1e-7, 9.2, 13.0, 10.8)]
+        world = World((0.0, 0.0, 30.0, 20.0), boxes, r)
+        assert not world.points_free(agent.position[None])[0]
+        start = agent._free_start(world)
+        assert start is not None and world.points_free(start[None])[0]
+        assert min(b.distance(Point(*start)) for b in boxes) >= r
+    finally:
+        sim.close()

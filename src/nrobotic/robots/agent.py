@@ -518,17 +518,16 @@ class RobotAgent:
         p = self.position
         if world.points_free(p[None])[0]:
             return p
-        # stopped a little inside the inflated margin: start from the nearest free point
-        free = world.free
+        # stopped a little inside the inflated margin: start from the nearest free point,
+        # a little inside the free space (its nearest point can lie on a sliver between
+        # two inflated objects, a line with no room for the robot)
+        free = world.free.buffer(-0.05)
         if free.is_empty:
             return None
         near = shapely.ops.nearest_points(free, Point(p))[0]
         q = np.array([near.x, near.y])
-        d = q - p
-        n = np.linalg.norm(d)
-        if n > 3 * max(self.radius, 0.5) + self.opts.clearance:
+        if np.linalg.norm(q - p) > 3 * max(self.radius, 0.5) + self.opts.clearance:
             return None
-        q = q + (d / n) * 1e-3 if n > 0 else q
         return q if world.points_free(q[None])[0] else None
 
     def _adopt(self, pts: Array, planner: str, compute_ms: float, reason: str) -> None:
