@@ -340,3 +340,109 @@ def test_escape_passes_near_an_unexplained_return_rather_than_stand_still() -> N
         assert out is not None and out.kind == "aside"
     finally:
         agent.stop()
+
+
+def test_cone_nearest_point_matches_dense_ray_casting() -> None:
+    """``Cones.nearest``: the nearest point of a disc within a cone, as a fan of
+    thousands of rays over the cone finds it."""
+    from nrobotic.robots.groundtruth import Scene
+    from nrobotic.robots.movers import Cones
+    from nrobotic.robots.sensors import cast_rays
+
+    rng = np.random.default_rng(5)
+    half = np.radians([15.0, 15.0, 0.0, 40.0])
+    ang = rng.uniform(-np.pi, np.pi, 4)
+    axes = np.column_stack([np.cos(ang), np.sin(ang)])
+    cones = Cones(np.zeros((4, 2)), axes, half, np.full(4, np.inf), np.full(4, 0.1),
+                  np.full(4, 50.0))
+    for _ in range(40):
+        c = rng.uniform(-8, 8, 2)
+        r = float(rng.uniform(0.3, 2.5))
+        got = cones.nearest(c[None], np.array([r]))[0]
+        for k in range(4):
+            offs = np.linspace(-half[k], half[k], 4001) if half[k] > 0 else np.zeros(1)
+            a = ang[k] + offs
+            d = cast_rays(np.zeros((len(a), 2)), np.column_stack([np.cos(a), np.sin(a)]),
+                          Scene(np.zeros((0, 4)), np.array([[c[0], c[1], r]])))
+            want = float(d.min())
+            if np.isfinite(want):
+                assert got[k] == pytest.approx(want, abs=0.02)
+            else:
+                assert not np.isfinite(got[k])
+
+
+def _sweep_of_disc(centre: tuple[float, float], radius: float, theta: float = 0.0):  # type: ignore[no-untyped-def]
+    from nrobotic.robots.groundtruth import Scene
+    from nrobotic.robots.sensors import InfraredOptions, SensorSuite, UltrasonicOptions
+
+    suite = SensorSuite(UltrasonicOptions(range_scale=2.0), InfraredOptions(range_scale=2.0),
+                        mount_radius=0.8, noise=False)
+    return suite.sweep((0.0, 0.0, theta), Scene(np.zeros((0, 4)),
+                                                np.array([[*centre, radius]])))
+
+
+def test_disc_fit_places_the_centre_behind_the_face_within_the_cones_that_saw_it() -> None:
+    """A forklift-sized disc 8 m off, seen by sonar cones only: the returns lie on its
+    face, on their cones' axes; the fit puts the centre behind the face, where every
+    cone's reading (those that read nothing included) allows it."""
+    from nrobotic.robots.movers import Cones, fit_disc
+
+    for centre in [(8.0, 0.3), (6.0, -2.5)]:
+        sweep = _sweep_of_disc(centre, 2.0, theta=0.4)
+        hits = sweep.hits()
+        assert len(hits) >= 2
+        naive = hits.points.mean(axis=0)
+        fitted = fit_disc(Cones.from_sweep(sweep), Cones.of_hits(sweep), naive, np.zeros(2))
+        assert fitted is not None
+        c, cov, r = fitted
+        err = float(np.linalg.norm(c - centre))
+        assert err < 0.6 and err < 0.5 * float(np.linalg.norm(naive - centre))
+        assert 1.3 < r < 2.5
+        assert float(np.sqrt(np.linalg.eigvalsh(cov)[-1])) < 1.0
+    # seen by one cone only: the face's range is sure, the depth behind it is not
+    centre = np.array([-3.0, 7.0])
+    sweep = _sweep_of_disc((-3.0, 7.0), 2.0, theta=0.4)
+    assert len(sweep.hits()) == 1
+    fitted = fit_disc(Cones.from_sweep(sweep), Cones.of_hits(sweep), sweep.hits().points[0],
+                      np.zeros(2))
+    assert fitted is not None
+    c, cov, r = fitted
+    u = centre / np.linalg.norm(centre)
+    assert float(np.linalg.norm(c)) - r == pytest.approx(float(np.linalg.norm(centre)) - 2.0,
+                                                         abs=0.4)
+    assert abs(float(u[0] * c[1] - u[1] * c[0])) < 1.0  # across the line of sight
+    assert float(u @ cov @ u) > 0.1  # along it, the unknown depth
+
+
+def test_a_track_of_an_object_driving_past_does_not_veer_towards_the_robot() -> None:
+    """A forklift drives past 3.5 m beside the robot at 3 m/s. Its returns slide round
+    its face as it goes by (the face turned to the robot is first its front, then its
+    side), which a track of the returns' centres takes for motion towards the robot;
+    fitted discs keep the track's sideways speed small."""
+    from nrobotic.robots.agent import _clusters
+    from nrobotic.robots.movers import Cones, fit_disc
+
+    def track(fit: bool) -> float:
+        tracks = MoverTracks(memory_s=1.0)
+        worst = 0.0
+        for k in range(24):
+            t = 0.15 * k
+            sweep = _sweep_of_disc((-5.0 + 3.0 * t, 3.5), 2.0)
+            hits = sweep.hits()
+            covs = return_covariances(hits.directions, hits.ranges, hits.sigma + 0.02,
+                                      hits.half_angle)
+            cones, idx = Cones.from_sweep(sweep), Cones.of_hits(sweep)
+
+            def refine(m, c, cones=cones, idx=idx):  # type: ignore[no-untyped-def]
+                return fit_disc(cones, np.unique(idx[m]), c, np.zeros(2))
+
+            tracks.update(t, _clusters(hits.points, 3.0, np.ones(len(hits), dtype=bool), 0.3,
+                                       covs, hits.ranges * np.tan(hits.half_angle),
+                                       viewer=np.zeros(2), refine=refine if fit else None))
+            for trk in tracks.tracks:
+                if trk.known:
+                    worst = max(worst, abs(float(trk.velocity[1])))
+        return worst
+
+    assert track(fit=True) < 1.0
+    assert track(fit=False) > 2.0

@@ -65,12 +65,15 @@ from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
 from nrobotic.robots.lanes import Lanes
 from nrobotic.robots.movers import (
+    KNOWN_SIGMA,
+    Cones,
     Disc,
     Escape,
     MoverTracks,
     Sighting,
     Track,
     escape,
+    fit_disc,
     nominal_gap,
     return_covariances,
 )
@@ -111,7 +114,7 @@ class AgentOptions(BaseModel):
     )
     goal_tolerance: float = Field(default=0.15, gt=0, description="arrival distance, metres")
     mover_extent: float = Field(
-        default=1.8, ge=0, description="extent added to a moving object's seen face, metres"
+        default=1.8, ge=0, description="extent added to a moving object's fitted radius, metres"
     )
     mover_speed: float = Field(
         default=3.0, ge=0, description="least speed assumed for a moving object, m/s"
@@ -622,8 +625,16 @@ class RobotAgent:
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
+        # each group's disc is fitted to every sensor's reading (robots/movers.py)
+        cones = Cones.from_sweep(sweep)
+        hit_cone = cones.of_hits(sweep)[new]
+        viewer = self.position
+
+        def refine(mask: npt.NDArray[np.bool_], c: Array) -> tuple[Array, Array, float] | None:
+            return fit_disc(cones, np.unique(hit_cone[mask]), c, viewer)
+
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
-                                lateral=lateral, viewer=self.position)
+                                lateral=lateral, viewer=self.position, refine=refine)
         self._track_movers(t)
         self._publish_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
@@ -1014,8 +1025,9 @@ class RobotAgent:
     def _mover_discs(self) -> list[Disc]:
         """The tracked moving objects as discs at the present time.
 
-        A moving object is seen only by the face it turns to the sensors, so its
-        extent gets ``mover_extent`` more; while its velocity is not known yet it
+        A moving object is seen only by the face it turns to the sensors, and how far
+        it reaches behind that face is the least sure part of its fitted disc, so its
+        radius gets ``mover_extent`` more; while its velocity is not known yet it
         is taken to come straight at the robot at ``mover_speed`` at least. One that
         is known to stand still (under 0.5 m/s) is left to the blocking-object rule.
 
@@ -1053,8 +1065,12 @@ class RobotAgent:
             spread = 0.0
             if trk.known or from_other:
                 speed = math.hypot(vx, vy)
-                if speed < 0.5:
-                    continue  # standing still: the blocking-object rule deals with it
+                fv, fcv = trk.face_velocity()
+                if speed < 0.5 or (float(np.linalg.norm(fv)) < 0.5
+                                   and float(np.linalg.eigvalsh(fcv)[-1]) <= KNOWN_SIGMA**2):
+                    # standing still (its centre, or the face it turns to the sensors,
+                    # whose range is surer): the blocking-object rule deals with it
+                    continue
                 grow, grow_s = 0.15, 1e9
                 u = trk.velocity / speed
                 sure = speed - 2.0 * math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0)) >= 0.5
@@ -1068,8 +1084,9 @@ class RobotAgent:
                 n = float(np.linalg.norm(to_me))
                 if n > 1e-9:
                     u = to_me / n
-                    toward = float(trk.velocity @ u)
-                    sigma = math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0))
+                    fv, fcv = trk.face_velocity()
+                    toward = float(fv @ u)
+                    sigma = math.sqrt(max(float(u @ fcv @ u), 0.0))
                     if toward + sigma < 0.5:
                         continue
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
@@ -1359,6 +1376,8 @@ class RobotAgent:
 def _clusters(
     points: Array, link_m: float, moving: npt.NDArray[np.bool_], min_moving: float,
     covs: Array, lateral: Array, viewer: Array | None = None, shape_frac: float = 0.3,
+    refine: Callable[[npt.NDArray[np.bool_], Array], tuple[Array, Array, float] | None]
+    | None = None,
 ) -> list[Sighting]:
     """Single-linkage groups of ``points`` of which at least ``min_moving`` are ``moving``,
     as sightings. Two returns are linked within ``link_m`` plus the larger of their
@@ -1368,7 +1387,9 @@ def _clusters(
     counts far more than a sonar cone across its line of sight. Across the line of
     sight from ``viewer`` (each way without one) the centre's variance is at least
     ``(shape_frac · half-width)²``, since which part of a wide object's face the
-    returns come from changes from sweep to sweep; the range to the face does not."""
+    returns come from changes from sweep to sweep; the range to the face does not.
+    Where ``refine`` (given a group's mask and that centre) fits the group's object,
+    its centre, covariance and radius stand instead (:func:`movers.fit_disc`)."""
     if len(points) == 0 or not moving.any():
         return []
     reach = link_m + float(lateral.max(initial=0.0))
@@ -1389,20 +1410,29 @@ def _clusters(
         cov = np.linalg.inv(w / len(g))
         spread = np.linalg.norm(g - c, axis=1) - 0.5 * lateral[mask]
         r = max(float(spread.max()), 0.3) + 0.3
+        los = np.zeros(2) if viewer is None else c - viewer
+        dist = float(np.linalg.norm(los))
         # the returns come from whichever part of the object's face the sensors
         # caught, which shifts from sweep to sweep: across the line of sight its
         # centre is no surer than a fraction of its half-width, however precise
         # each return is
         floor = (shape_frac * (r - 0.3)) ** 2
-        los = np.zeros(2) if viewer is None else c - viewer
-        dist = float(np.linalg.norm(los))
-        if dist > 1e-6:
-            across = np.array([-los[1], los[0]]) / dist
-            cov = cov + floor * np.outer(across, across)
-        else:
-            cov = cov + floor * np.eye(2)
-        out.append(Sighting(float(c[0]), float(c[1]), r, cov))
+        fitted = None if refine is None or dist <= 1e-6 else refine(mask, c)
+        if fitted is not None:
+            fc, fcov, fr = fitted
+            out.append(Sighting(float(fc[0]), float(fc[1]), fr + 0.3, fcov, face=c,
+                                face_cov=_with_floor(cov, los, dist, floor)))
+            continue
+        out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor)))
     return out
+
+
+def _with_floor(cov: Array, los: Array, dist: float, floor: float) -> Array:
+    """``cov`` with at least ``floor`` of variance across the line of sight ``los``."""
+    if dist > 1e-6:
+        across = np.array([-los[1], los[0]]) / dist
+        return np.asarray(cov + floor * np.outer(across, across))
+    return np.asarray(cov + floor * np.eye(2))
 
 
 def _path_ahead(o: Other, pose: Pose, horizon_s: float) -> LineString | None:

@@ -1,5 +1,12 @@
 """Moving objects seen by one robot: tracks over several sweeps, and a way out of theirs.
 
+:func:`fit_disc` places the object a group of returns came from: the disc, of
+several sizes, that every sensor's reading of the sweep allows (none of it nearer
+than any sensor read, the nearest part of it where the sensors that saw it read).
+A sonar cone's return alone says nothing of where on its arc the object is, but the
+neighbouring cones that read farther say where it is not, and the object's centre
+lies behind the face they saw.
+
 :class:`MoverTracks` follows groups of fresh returns (:class:`Sighting`) from sweep to
 sweep: each track is a constant-velocity Kalman filter whose measurements carry the
 returns' own covariance (:func:`return_covariances`): a sonar cone's range is sure to
@@ -28,6 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from nrobotic.robots.sensors import Sweep
+
 Array = npt.NDArray[np.float64]
 
 #: fastest motion a track is given (a noisy fit over few sweeps can exceed it), m/s
@@ -46,6 +55,10 @@ class Sighting:
     y: float
     radius: float
     cov: Array = field(default_factory=lambda: np.eye(2) * 0.09)
+    #: where a fitted disc's centre is ``x, y``: the returns' own centre on the face
+    #: turned to the robot, and its covariance (sure along the line of sight)
+    face: Array | None = None
+    face_cov: Array | None = None
 
 
 def return_covariances(
@@ -74,6 +87,10 @@ class Track:
     t: float  # time of the state, s
     last_seen: float
     hits: int = 1
+    #: a second filter, of the face the sensors saw (its range is sure where the
+    #: depth behind it is not): whether the object moves along the line of sight
+    face_state: Array | None = None
+    face_cov: Array | None = None
 
     @property
     def velocity(self) -> Array:
@@ -96,22 +113,48 @@ class Track:
         q = accel_sigma**2 * (g @ g.T)
         return f @ self.state, f @ self.cov @ f.T + q
 
+    def face_velocity(self) -> tuple[Array, Array]:
+        """The face's velocity and its covariance (the centre's, without a face)."""
+        if self.face_state is None or self.face_cov is None:
+            return self.state[2:].copy(), self.cov[2:, 2:].copy()
+        return self.face_state[2:].copy(), self.face_cov[2:, 2:].copy()
+
     def correct(self, t: float, s: Sighting, accel_sigma: float) -> None:
-        x, p = self.predicted(t, accel_sigma)
-        h = np.zeros((2, 4))
-        h[0, 0] = h[1, 1] = 1.0
-        innov = np.array([s.x, s.y]) - x[:2]
-        sc = p[:2, :2] + s.cov
-        k = p[:, :2] @ np.linalg.inv(sc)
-        self.state = x + k @ innov
-        self.cov = (np.eye(4) - k @ h) @ p
-        self.cov = (self.cov + self.cov.T) / 2
-        speed = float(np.linalg.norm(self.state[2:]))
-        if speed > MAX_SPEED:
-            self.state[2:] *= MAX_SPEED / speed
+        dt = max(0.0, t - self.t)
+        self.state, self.cov = _kalman(self.state, self.cov, dt, np.array([s.x, s.y]), s.cov,
+                                       accel_sigma)
+        if s.face is not None and s.face_cov is not None:
+            if self.face_state is None or self.face_cov is None:
+                self.face_state = np.array([*s.face, *self.state[2:]])
+                self.face_cov = self.cov.copy()
+                self.face_cov[:2, :2] = s.face_cov
+            else:
+                self.face_state, self.face_cov = _kalman(
+                    self.face_state, self.face_cov, dt, s.face, s.face_cov, accel_sigma)
         self.t = self.last_seen = t
         self.hits += 1
         self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
+
+
+def _kalman(
+    x: Array, p: Array, dt: float, z: Array, r: Array, accel_sigma: float
+) -> tuple[Array, Array]:
+    """One constant-velocity predict (``dt``) and position update (``z``, ``r``)."""
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+    x = f @ x
+    p = f @ p @ f.T + accel_sigma**2 * (g @ g.T)
+    h = np.zeros((2, 4))
+    h[0, 0] = h[1, 1] = 1.0
+    k = p[:, :2] @ np.linalg.inv(p[:2, :2] + r)
+    x = x + k @ (z - x[:2])
+    p = (np.eye(4) - k @ h) @ p
+    p = (p + p.T) / 2
+    speed = float(np.linalg.norm(x[2:]))
+    if speed > MAX_SPEED:
+        x[2:] *= MAX_SPEED / speed
+    return x, p
 
 
 class MoverTracks:
@@ -164,7 +207,12 @@ class MoverTracks:
             cov = np.zeros((4, 4))
             cov[:2, :2] = s.cov
             cov[2:, 2:] = np.eye(2) * v0
-            kept.append(Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t))
+            trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t)
+            if s.face is not None and s.face_cov is not None:
+                trk.face_state = np.array([*s.face, 0.0, 0.0])
+                trk.face_cov = cov.copy()
+                trk.face_cov[:2, :2] = s.face_cov
+            kept.append(trk)
         self.tracks = kept
 
 
@@ -381,3 +429,140 @@ def nominal_gap(
     else:
         traj = rollout_path(p, speed, path_ahead, vmax, amax, dt, steps)[None]
     return float(min_gap(traj, discs, own_radius, dt)[0])
+
+
+@dataclass(frozen=True)
+class Cones:
+    """Every sensor of one sweep, returns or none: mount points and axes ``(S, 2)``,
+    half-angles, ranges (``inf``: nothing within ``max_range``), range noise (one
+    standard deviation) and the farthest range, ``(S,)`` each."""
+
+    origins: Array
+    axes: Array
+    half_angle: Array
+    ranges: Array
+    sigma: Array
+    max_range: Array
+
+    @staticmethod
+    def from_sweep(sweep: Sweep) -> Cones:
+        """The ultrasonic ring's cones, then the infrared beams (half-angle 0)."""
+        scans = (sweep.ultrasonic, sweep.infrared)
+        ranges = np.concatenate([s.ranges for s in scans])
+        far = np.concatenate([np.full(len(s.ranges), s.max_range) for s in scans])
+        frac = np.concatenate([np.full(len(s.ranges), s.noise_frac) for s in scans])
+        return Cones(
+            origins=np.vstack([s.origins for s in scans]),
+            axes=np.vstack([s.directions for s in scans]),
+            half_angle=np.concatenate([np.full(len(s.ranges), s.half_angle) for s in scans]),
+            ranges=ranges,
+            sigma=np.maximum(np.where(np.isfinite(ranges), ranges, far) * frac, 0.05),
+            max_range=far,
+        )
+
+    @staticmethod
+    def of_hits(sweep: Sweep) -> npt.NDArray[np.intp]:
+        """For each return of ``sweep.hits()``, the index of its sensor here."""
+        us, ir = sweep.ultrasonic.ranges, sweep.infrared.ranges
+        return np.concatenate(
+            [np.flatnonzero(np.isfinite(us)), len(us) + np.flatnonzero(np.isfinite(ir))]
+        )
+
+    def subset(self, keep: npt.NDArray[np.bool_]) -> Cones:
+        return Cones(self.origins[keep], self.axes[keep], self.half_angle[keep],
+                     self.ranges[keep], self.sigma[keep], self.max_range[keep])
+
+    def nearest(self, centres: Array, radii: Array) -> Array:
+        """Distance ``(N, S)`` along each sensor to the nearest point of the disc
+        ``centres[n]`` ``radii[n]`` within its cone (``inf`` where the disc misses it)."""
+        return self.nearest_grid(centres, np.asarray(radii, dtype=float)[:, None])[:, 0]
+
+    def nearest_grid(self, centres: Array, radii: Array) -> Array:
+        """As :meth:`nearest`, ``(N, R, S)``, for every centre with every one of
+        ``radii`` (``(R,)``, or ``(N, R)`` per centre)."""
+        v = centres[:, None, :] - self.origins[None, :, :]  # (N, S, 2)
+        dist2 = np.einsum("nsk,nsk->ns", v, v)[:, None, :]
+        r = np.asarray(radii, dtype=float)
+        r = (r[None, :] if r.ndim == 1 else r)[:, :, None]  # (N or 1, R, 1)
+        r2 = r**2
+        along = np.einsum("nsk,sk->ns", v, self.axes)[:, None, :]
+        cos_h = np.cos(self.half_angle)
+        inside = along >= np.sqrt(dist2) * cos_h
+        out = np.where(inside, np.maximum(np.sqrt(dist2) - r, 0.0), np.inf)
+        sin_h = np.sin(self.half_angle)
+        for sign in (-1.0, 1.0):
+            s = sign * sin_h
+            edge = np.column_stack([cos_h * self.axes[:, 0] - s * self.axes[:, 1],
+                                    s * self.axes[:, 0] + cos_h * self.axes[:, 1]])
+            t = np.einsum("nsk,sk->ns", v, edge)[:, None, :]
+            perp2 = np.maximum(dist2 - t**2, 0.0)
+            half = np.sqrt(np.maximum(r2 - perp2, 0.0))
+            hit = (perp2 < r2) & (t + half > 0)
+            out = np.minimum(out, np.where(hit, np.maximum(t - half, 0.0), np.inf))
+        return np.asarray(out)
+
+
+#: object radii a sighting's disc is fitted over, metres
+FIT_RADII = (0.3, 0.6, 1.0, 1.5, 2.0, 2.5)
+
+
+def fit_disc(
+    cones: Cones, members: npt.NDArray[np.intp], start: Array, viewer: Array,
+    step_m: float = 0.2, cap: float = 4.0, radii: Sequence[float] = FIT_RADII,
+) -> tuple[Array, Array, float] | None:
+    """Where a disc must lie to give this sweep's readings: centre, covariance and
+    radius of the object that the sensors ``members`` saw, ``None`` if no disc near
+    ``start`` (the returns' centre) explains them.
+
+    Every sensor, returns or none, bounds the object: none of its cone lies nearer
+    than what the sensor read (or than its range, if it read nothing), and the
+    sensors that saw it read the nearest point of it in their cones. A sonar that
+    sees an object its neighbours do not puts it inside its own cone, which is far
+    more than a return placed on the cone's axis says. The disc's centre lies behind
+    the face the sensors saw. Each hypothesis (a grid of centres around ``start``,
+    from just before the face to the largest radius behind it, times ``radii``) is
+    weighed by the readings' likelihood, each sensor's term capped at ``cap``
+    standard deviations; the centre and radius are the weighted means, the
+    centre's covariance the weighted spread. One sonar's return alone fits a small
+    disc at the face about as well as a large one behind it: the face's range is
+    sure, the depth behind it is not, and the covariance says so."""
+    los = start - viewer
+    dist = float(np.linalg.norm(los))
+    if dist < 1e-6 or len(members) == 0:
+        return None
+    u = los / dist
+    n = np.array([-u[1], u[0]])
+    rmax = max(radii)
+    along = np.arange(-0.4, rmax + 0.5 + 1e-9, step_m)
+    across = np.arange(-3.0, 3.0 + 1e-9, step_m)
+    aa, cc = np.meshgrid(along, across, indexing="ij")
+    grid = start + aa.reshape(-1, 1) * u + cc.reshape(-1, 1) * n
+    rs = np.asarray(radii, dtype=float)
+    centres = np.repeat(grid, len(rs), axis=0)
+    rad = np.tile(rs, len(grid))
+    # only the sensors whose cones reach the searched region can tell hypotheses apart
+    mid = grid.mean(axis=0)
+    reach = float(np.linalg.norm(grid - mid, axis=1).max()) + rmax
+    keep = np.isfinite(cones.nearest(mid[None], np.array([reach]))[0])
+    keep[members] = True
+    cones = cones.subset(keep)
+    members = np.searchsorted(np.flatnonzero(keep), members)
+    d = cones.nearest_grid(grid, rs).reshape(len(centres), -1)
+    read = np.where(np.isfinite(cones.ranges), cones.ranges, cones.max_range)
+    sig = cones.sigma[None, :]
+    # nothing of the object nearer than any sensor read
+    closer = np.clip((read[None, :] - d) / sig, 0.0, cap)
+    cost = np.sum(closer**2, axis=1)
+    # the sensors that saw it read its nearest point
+    far = d[:, members] - read[None, members]
+    far = np.where(np.isfinite(far), np.clip(far / sig[:, members], 0.0, cap), cap)
+    cost += np.sum(far**2, axis=1)
+    best = float(cost.min())
+    if best > 2.0 * len(members) + 4.0:
+        return None
+    w = np.exp(-(cost - best) / 2.0)
+    w /= w.sum()
+    c = w @ centres
+    e = centres - c
+    cov = (e * w[:, None]).T @ e + np.eye(2) * step_m**2 / 12.0
+    return c, cov, float(w @ rad)
