@@ -1087,7 +1087,12 @@ class RobotAgent:
                     fv, fcv = trk.face_velocity()
                     toward = float(fv @ u)
                     sigma = math.sqrt(max(float(u @ fcv @ u), 0.0))
-                    if toward + sigma < 0.5:
+                    speed = math.hypot(vx, vy)
+                    v_sigma = math.sqrt(max(float(trk.velocity @ trk.cov[2:, 2:]
+                                                  @ trk.velocity), 0.0)) / max(speed, 1e-9)
+                    # unless the centre is sure to move all the same (across the line
+                    # of sight, where the face's range says nothing)
+                    if toward + sigma < 0.5 and speed - 2.0 * v_sigma < 0.5:
                         continue
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
