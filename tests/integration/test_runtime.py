@@ -81,8 +81,8 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["min_moving_clearance"] >= 0, r  # the patrolling cart never reaches one
 
 
-@pytest.mark.xfail(reason="the forklift can still reach a robot in the main aisle whose track "
-                   "of it is still young (robot runs in contact: about 1 in 7 as processes; "
+@pytest.mark.xfail(reason="a robot can still touch the forklift, or an unreported pallet "
+                   "while getting out of its way (robot runs in contact: about 1 in 50; "
                    "benchmarks/results/moving_objects.json)", strict=False)
 def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
     # at --time-scale 2: six robot processes at 5x keep two cores busy, and late control

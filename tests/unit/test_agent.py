@@ -113,8 +113,8 @@ def test_warehouse6_in_process_everyone_arrives() -> None:
         for r in robots  # type: ignore[union-attr]
     )
     if worst < 0:
-        # open: the forklift can still reach a robot in the main aisle whose track of it
-        # is still young (rates in benchmarks/results/moving_objects.json)
+        # open: a robot can still touch the forklift, or an unreported pallet while
+        # getting out of its way (rates in benchmarks/results/moving_objects.json)
         pytest.xfail(f"a contact in warehouse6 (min clearance {worst:.2f} m)")
 
 
