@@ -625,13 +625,16 @@ class RobotAgent:
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
-        # each group's disc is fitted to every sensor's reading (robots/movers.py)
-        cones = Cones.from_sweep(sweep)
-        hit_cone = cones.of_hits(sweep)[new]
+        # each group's disc is fitted to every sensor's reading (robots/movers.py); the
+        # sensors' table is built only for a sweep with a group to fit
+        hit_cone = Cones.of_hits(sweep)[new]
         viewer = self.position
+        cones: list[Cones] = []
 
         def refine(mask: npt.NDArray[np.bool_], c: Array) -> tuple[Array, Array, float] | None:
-            return fit_disc(cones, np.unique(hit_cone[mask]), c, viewer)
+            if not cones:
+                cones.append(Cones.from_sweep(sweep))
+            return fit_disc(cones[0], np.unique(hit_cone[mask]), c, viewer)
 
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
                                 lateral=lateral, viewer=self.position, refine=refine)
@@ -1088,8 +1091,8 @@ class RobotAgent:
                     toward = float(fv @ u)
                     sigma = math.sqrt(max(float(u @ fcv @ u), 0.0))
                     speed = math.hypot(vx, vy)
-                    v_sigma = math.sqrt(max(float(trk.velocity @ trk.cov[2:, 2:]
-                                                  @ trk.velocity), 0.0)) / max(speed, 1e-9)
+                    heading = trk.velocity / max(speed, 1e-9)
+                    v_sigma = math.sqrt(max(float(heading @ trk.cov[2:, 2:] @ heading), 0.0))
                     # unless the centre is sure to move all the same (across the line
                     # of sight, where the face's range says nothing)
                     if toward + sigma < 0.5 and speed - 2.0 * v_sigma < 0.5:

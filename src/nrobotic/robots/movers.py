@@ -106,12 +106,15 @@ class Track:
         return self.state[:2] + self.state[2:] * (t - self.t)
 
     def predicted(self, t: float, accel_sigma: float) -> tuple[Array, Array]:
-        dt = max(0.0, t - self.t)
-        f = np.eye(4)
-        f[0, 2] = f[1, 3] = dt
-        g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
-        q = accel_sigma**2 * (g @ g.T)
-        return f @ self.state, f @ self.cov @ f.T + q
+        return _predict(self.state, self.cov, max(0.0, t - self.t), accel_sigma)
+
+    def start_face(self, s: Sighting) -> None:
+        """Begin the face's filter at ``s``'s face, with the centre's velocity."""
+        if s.face is None or s.face_cov is None:
+            return
+        self.face_state = np.array([*s.face, *self.state[2:]])
+        self.face_cov = self.cov.copy()
+        self.face_cov[:2, :2] = s.face_cov
 
     def face_velocity(self) -> tuple[Array, Array]:
         """The face's velocity and its covariance (the centre's, without a face)."""
@@ -123,28 +126,29 @@ class Track:
         dt = max(0.0, t - self.t)
         self.state, self.cov = _kalman(self.state, self.cov, dt, np.array([s.x, s.y]), s.cov,
                                        accel_sigma)
-        if s.face is not None and s.face_cov is not None:
-            if self.face_state is None or self.face_cov is None:
-                self.face_state = np.array([*s.face, *self.state[2:]])
-                self.face_cov = self.cov.copy()
-                self.face_cov[:2, :2] = s.face_cov
-            else:
-                self.face_state, self.face_cov = _kalman(
-                    self.face_state, self.face_cov, dt, s.face, s.face_cov, accel_sigma)
+        if self.face_state is None or self.face_cov is None:
+            self.start_face(s)
+        elif s.face is not None and s.face_cov is not None:
+            self.face_state, self.face_cov = _kalman(
+                self.face_state, self.face_cov, dt, s.face, s.face_cov, accel_sigma)
         self.t = self.last_seen = t
         self.hits += 1
         self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
+
+
+def _predict(x: Array, p: Array, dt: float, accel_sigma: float) -> tuple[Array, Array]:
+    """A constant-velocity state ``x`` and covariance ``p`` moved on by ``dt``."""
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+    return f @ x, f @ p @ f.T + accel_sigma**2 * (g @ g.T)
 
 
 def _kalman(
     x: Array, p: Array, dt: float, z: Array, r: Array, accel_sigma: float
 ) -> tuple[Array, Array]:
     """One constant-velocity predict (``dt``) and position update (``z``, ``r``)."""
-    f = np.eye(4)
-    f[0, 2] = f[1, 3] = dt
-    g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
-    x = f @ x
-    p = f @ p @ f.T + accel_sigma**2 * (g @ g.T)
+    x, p = _predict(x, p, dt, accel_sigma)
     h = np.zeros((2, 4))
     h[0, 0] = h[1, 1] = 1.0
     k = p[:, :2] @ np.linalg.inv(p[:2, :2] + r)
@@ -208,10 +212,7 @@ class MoverTracks:
             cov[:2, :2] = s.cov
             cov[2:, 2:] = np.eye(2) * v0
             trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t)
-            if s.face is not None and s.face_cov is not None:
-                trk.face_state = np.array([*s.face, 0.0, 0.0])
-                trk.face_cov = cov.copy()
-                trk.face_cov[:2, :2] = s.face_cov
+            trk.start_face(s)
             kept.append(trk)
         self.tracks = kept
 
