@@ -8,7 +8,10 @@ timeout rather than a slow pass.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import threading
 from pathlib import Path
@@ -21,6 +24,7 @@ from shapely.geometry import Polygon
 from nrobotic.bus import Endpoints, ZenohBus
 from nrobotic.keys import Keys
 from nrobotic.messages import Event, MapMsg, Pose, decode
+from nrobotic.platform.reader import read_recording
 
 from .conftest import SCENARIOS, Procs, free_port, nrobotic, run_launch, wait_for
 
@@ -208,3 +212,55 @@ def test_robot_replans_when_another_robot_finds_an_object_on_its_path(relay: Fle
     assert all(e.stamp_ns > first.stamp_ns for e in blocked)
     (raw,) = relay.bus.query(relay.keys.map, b"")
     assert any(o.source == "discovered" for o in decode(MapMsg, raw).obstacles)
+
+
+def _children(pid: int) -> set[int]:
+    """The live child processes of ``pid`` (Linux /proc, every thread's children)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError):
+            out |= {int(c) for c in (task / "children").read_text().split()}
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_launch_stopped_by_a_signal_stops_its_whole_fleet(tmp_path: Path, signum: int) -> None:
+    """``kill PID`` or Ctrl-C on a launch leaves no robot, coordinator or recorder behind."""
+    summary = tmp_path / "summary.json"
+    p = subprocess.Popen(
+        nrobotic("launch", str(SCENARIOS / "fig11_partial.json"), "--time-scale", "1",
+                 "--timeout", "600", "--summary", str(summary),
+                 "--runs-dir", str(tmp_path / "runs")),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+        start_new_session=True, cwd=tmp_path)
+    children: set[int] = set()
+    try:
+        # recorder, coordinator and the robot; then the run under way (poses recorded)
+        wait_for(lambda: len(_children(p.pid)) >= 3, 60, "the launch's three processes")
+        children = _children(p.pid)
+        recordings = lambda: list((tmp_path / "runs").glob("*/*.mcap"))  # noqa: E731
+        wait_for(lambda: any(r.stat().st_size > 20_000 for r in recordings()), 60,
+                 "the run's messages in the recording")
+        os.kill(p.pid, signum)  # the launcher alone, as `kill PID` does
+        assert p.wait(timeout=60) == 1  # the missions did not end
+        left = [c for c in children if _running(c)]
+        assert left == [], f"processes left running after the launch exited: {left}"
+    finally:
+        for pid in [p.pid, *children]:
+            if _running(pid):
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(pid, signal.SIGKILL)
+        if p.poll() is None:
+            p.wait(timeout=10)
+    data = json.loads(summary.read_text())
+    assert data["interrupted"] is True
+    rec = read_recording(recordings()[0], keep_messages=False)
+    assert rec.complete and not rec.problems, "the recorder closed its file"

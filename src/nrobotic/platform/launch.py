@@ -5,7 +5,7 @@ coordinator and one robot process per robot as its clients (each in its own
 process group), waits until the coordinator serves the map and every robot is
 alive, submits the scenario's missions, shows progress until they all end (or
 the timeout), then writes the summary and a PNG of the run. Every process it
-started is stopped on exit, on Ctrl-C and on errors.
+started is stopped on exit, on Ctrl-C, on SIGTERM or SIGHUP, and on errors.
 """
 
 from __future__ import annotations
@@ -35,6 +35,42 @@ from nrobotic.platform import client
 from nrobotic.platform.rundata import RunData, summarize
 
 RECORDER = "recorder"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP reached the launcher: stop the fleet as on Ctrl-C."""
+
+
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+def _raise_on_stop_signals() -> Callable[[], None] | None:
+    """Turn SIGTERM and SIGHUP into :class:`Terminated`; returns what restores them.
+
+    Python's default for these signals ends the process at once, skipping every
+    ``finally``: the robots, the coordinator and the recorder (each in its own
+    process group) would be left running. Signal handlers can be set only from
+    the main thread; elsewhere this does nothing and returns None.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def on_signal(signum: int, _frame: object) -> None:
+        _ignore_stop_signals()  # one is enough; more must not cut the cleanup short
+        raise Terminated(signal.Signals(signum).name)
+
+    before = {s: signal.signal(s, on_signal) for s in _STOP_SIGNALS}
+
+    def restore() -> None:
+        for s, handler in before.items():
+            signal.signal(s, handler)
+
+    return restore
+
+
+def _ignore_stop_signals() -> None:
+    for s in _STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
 
 
 def free_port() -> int:
@@ -217,10 +253,12 @@ def launch(scenario_path: Path, scenario: Scenario, opts: LaunchOptions) -> dict
                                 extra=_router_security(opts.security)))
     monitor = Monitor(router, keys, SimClock(opts.time_scale, epoch_ns))
     interrupted = False
+    mission_ids: list[str] = []
+    record = opts.record
+    if record is None and opts.auto_record:
+        record = run_dir / f"{scenario.name}-{stamp}.mcap"
+    restore_signals = _raise_on_stop_signals()
     try:
-        record = opts.record
-        if record is None and opts.auto_record:
-            record = run_dir / f"{scenario.name}-{stamp}.mcap"
         if record is not None:
             rec = fleet.spawn(RECORDER, ["record", "-o", str(record), "--scenario",
                                          str(scenario_path), *common,
@@ -238,14 +276,21 @@ def launch(scenario_path: Path, scenario: Scenario, opts: LaunchOptions) -> dict
         _wait_ready(router, keys, monitor, robots, fleet, deadline_s=60.0)
         mission_ids = _submit_all(router, keys, scenario, opts)
         _follow(console, monitor, fleet, mission_ids, opts)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         interrupted = True
-        console.print("[yellow]interrupted: stopping every process[/yellow]")
-        mission_ids = []
+        why = f"{err} received" if isinstance(err, Terminated) else "interrupted"
+        console.print(f"[yellow]{why}: stopping every process[/yellow]")
+        mission_ids = []  # the summary then has no mission results
     finally:
-        fleet.stop()
-        monitor.close()
-        router.close()
+        if restore_signals is not None:
+            _ignore_stop_signals()  # the fleet is stopped in any case, within its grace
+        try:
+            fleet.stop()
+            monitor.close()
+            router.close()
+        finally:
+            if restore_signals is not None:
+                restore_signals()
     with monitor.lock:
         summary = summarize(scenario, monitor.data, epoch_ns, mission_ids)
         summary["runtime"] = runtime_figures(monitor, fleet)
