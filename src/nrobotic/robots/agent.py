@@ -69,6 +69,7 @@ from nrobotic.robots.movers import (
     Cones,
     Disc,
     Escape,
+    FreeSpace,
     MoverTracks,
     Sighting,
     Track,
@@ -124,6 +125,11 @@ class AgentOptions(BaseModel):
     )
     mover_memory_s: float = Field(
         default=1.0, ge=0, description="how long a moving object out of sight is remembered, s"
+    )
+    mover_entered_s: float = Field(
+        default=2.0, ge=0,
+        description="a tracked object whose returns have not entered space the sonar saw "
+        "free for this long is taken to stand still (0: off), s",
     )
     mover_way_s: float = Field(
         default=6.0, ge=0,
@@ -240,6 +246,8 @@ class RobotAgent:
         self._last_hits = np.zeros((0, 2))
         self.movers: list[Sighting] = []
         self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
+        #: where the sonar lately saw nothing: what enters it moves
+        self.free_space = FreeSpace(self.map_msg.bounds)
         #: the moving objects other robots track, their latest message by robot id
         self.shared: dict[str, MoversMsg] = {}
         self._movers_published = False
@@ -636,8 +644,12 @@ class RobotAgent:
                 cones.append(Cones.from_sweep(sweep))
             return fit_disc(cones[0], np.unique(hit_cone[mask]), c, viewer)
 
+        entered = self.free_space.entered(hits.origins[new], hits.directions[new],
+                                          hits.ranges[new], hits.half_angle[new], t)
+        self.free_space.mark(Cones.from_sweep(sweep), t, self.position)
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
-                                lateral=lateral, viewer=self.position, refine=refine)
+                                lateral=lateral, viewer=self.position, refine=refine,
+                                entered=entered)
         self._track_movers(t)
         self._publish_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
@@ -1074,6 +1086,11 @@ class RobotAgent:
                     # standing still (its centre, or the face it turns to the sensors,
                     # whose range is surer): the blocking-object rule deals with it
                     continue
+                if (not from_other and self.opts.mover_entered_s > 0
+                        and t - max(trk.entered_t, trk.born_t) > self.opts.mover_entered_s):
+                    # none of it came where the sonar saw nothing lately: a static object
+                    # passed by, whose returns slide along its face as a moving one's do
+                    continue
                 grow, grow_s = 0.15, 1e9
                 u = trk.velocity / speed
                 sure = speed - 2.0 * math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0)) >= 0.5
@@ -1100,8 +1117,11 @@ class RobotAgent:
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
+            entered = (from_other or self.opts.mover_entered_s <= 0
+                       or t - trk.entered_t <= self.opts.mover_entered_s)
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
-                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread))
+                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
+                            entered))
         return out
 
     def mover_ways(
@@ -1272,7 +1292,9 @@ class RobotAgent:
         # the gaps to their discs already count them
         hits = self._last_hits
         for d in discs:
-            if len(hits):
+            # not those of a track that never entered space seen free: a static object
+            # passed by, whose returns would then close no way through it
+            if len(hits) and d.entered:
                 hits = hits[np.hypot(hits[:, 0] - d.x, hits[:, 1] - d.y) > d.radius]
         seen = cKDTree(hits) if len(hits) else None
         touch = self.radius + 0.05
@@ -1385,7 +1407,7 @@ def _clusters(
     points: Array, link_m: float, moving: npt.NDArray[np.bool_], min_moving: float,
     covs: Array, lateral: Array, viewer: Array | None = None, shape_frac: float = 0.3,
     refine: Callable[[npt.NDArray[np.bool_], Array], tuple[Array, Array, float] | None]
-    | None = None,
+    | None = None, entered: npt.NDArray[np.bool_] | None = None,
 ) -> list[Sighting]:
     """Single-linkage groups of ``points`` of which at least ``min_moving`` are ``moving``,
     as sightings. Two returns are linked within ``link_m`` plus the larger of their
@@ -1397,7 +1419,9 @@ def _clusters(
     ``(shape_frac · half-width)²``, since which part of a wide object's face the
     returns come from changes from sweep to sweep; the range to the face does not.
     Where ``refine`` (given a group's mask and that centre) fits the group's object,
-    its centre, covariance and radius stand instead (:func:`movers.fit_disc`)."""
+    its centre, covariance and radius stand instead (:func:`movers.fit_disc`).
+    ``entered`` marks the returns that lay in space seen free a moment before: a
+    group with one is ``Sighting.entered`` (every group, without it)."""
     if len(points) == 0 or not moving.any():
         return []
     reach = link_m + float(lateral.max(initial=0.0))
@@ -1425,13 +1449,15 @@ def _clusters(
         # centre is no surer than a fraction of its half-width, however precise
         # each return is
         floor = (shape_frac * (r - 0.3)) ** 2
+        went = True if entered is None else bool(entered[mask].any())
         fitted = None if refine is None or dist <= 1e-6 else refine(mask, c)
         if fitted is not None:
             fc, fcov, fr = fitted
             out.append(Sighting(float(fc[0]), float(fc[1]), fr + 0.3, fcov, face=c,
-                                face_cov=_with_floor(cov, los, dist, floor)))
+                                face_cov=_with_floor(cov, los, dist, floor), entered=went))
             continue
-        out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor)))
+        out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor),
+                            entered=went))
     return out
 
 
