@@ -277,7 +277,8 @@ def test_plot_writes_png_of_fixed_size(
 def test_demo_plans_the_paper_scenarios(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, out, _ = run(["demo", "-p", "visibility", "--runs-dir", str(tmp_path)], capsys)
+    code, out, _ = run(["demo", "-p", "visibility", "--runs-dir", str(tmp_path),
+                        "--no-runtime"], capsys)
     assert code == 0
     (run_dir,) = tmp_path.iterdir()
     assert run_dir.name.startswith("demo-")
@@ -287,6 +288,36 @@ def test_demo_plans_the_paper_scenarios(
         assert rec["success"] and rec["valid"]
         assert (run_dir / rec["plot"]).is_file()
         assert rec["scenario"] in out
+
+
+@pytest.mark.parametrize("fleet_ok", [True, False])
+def test_demo_then_launches_both_fleets_recorded_in_its_run_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+    fleet_ok: bool,
+) -> None:
+    """The demo's second half: fig11_partial and crossing4 launched, each recorded into
+    the demo's run folder; a failed mission fails the demo. (Both fleets run for real,
+    as ``nrobotic launch`` processes, in tests/integration/test_runtime.py.)"""
+    import nrobotic.platform.launch as launch_mod
+
+    calls: list[tuple[str, Any]] = []
+
+    def fake_launch(path: Path, scenario: Any, opts: Any) -> dict[str, Any]:
+        calls.append((scenario.name, opts))
+        return {"scenario": scenario.name, "ok": fleet_ok or scenario.name != "crossing4",
+                "robots": [], "run_dir": str(opts.run_dir)}
+
+    monkeypatch.setattr(launch_mod, "launch", fake_launch)
+    code, out, _ = run(["demo", "-p", "visibility", "--runs-dir", str(tmp_path),
+                        "--time-scale", "3"], capsys)
+    assert code == (0 if fleet_ok else 1)
+    (run_dir,) = tmp_path.iterdir()
+    assert [name for name, _ in calls] == ["fig11_partial", "crossing4"]
+    for name, opts in calls:
+        assert opts.time_scale == 3.0
+        assert opts.record == run_dir / f"{name}.mcap"
+        assert opts.summary == run_dir / f"{name}-summary.json"
+    assert "crossing4: NOT ok" in out or fleet_ok
 
 
 # -- bench wiring ----------------------------------------------------------------------
