@@ -497,28 +497,6 @@ def test_an_object_coming_on_or_crossing_enters_seen_free_space() -> None:
     assert sum(got[:3]) == 0 and sum(got[8:]) >= 10
 
 
-def test_a_known_track_that_never_enters_seen_free_space_is_taken_to_stand_still() -> None:
-    """A track's fitted centre can move with the viewpoint on a static object passed
-    by; unless its returns come where the sonar saw nothing, it is not fled for
-    longer than ``mover_entered_s``. One whose returns keep entering stays a mover."""
-    agent, _bus, clock = _agent_pair()
-    try:
-        for entered in (False, True):
-            agent.tracks = MoverTracks(memory_s=1.0)
-            moved = []
-            for k in range(40):
-                clock.advance(0.1)
-                t = agent.sim_s()
-                agent.tracks.update(t, [Sighting(30.0 - 2.0 * 0.1 * k, 10.5, 1.0,
-                                                 np.eye(2) * 0.01, entered=entered)])
-                (trk,) = agent.tracks.tracks
-                moved.append(bool(agent._mover_discs()) if trk.known else None)
-            assert moved[-1] is entered
-            assert any(moved)  # known and fled before the time ran out
-    finally:
-        agent.stop()
-
-
 def test_escape_is_closed_by_the_returns_within_a_disc_that_never_entered_free_space() -> None:
     """A pallet passed by can give tracks whose discs cover its own returns; unless such
     a track's returns entered space the sonar saw free, they are no moving object's own

@@ -128,8 +128,9 @@ class AgentOptions(BaseModel):
     )
     mover_entered_s: float = Field(
         default=2.0, ge=0,
-        description="a tracked object whose returns have not entered space the sonar saw "
-        "free for this long is taken to stand still (0: off), s",
+        description="the returns within a tracked object's disc close no way out of its "
+        "way only while its returns entered space the sonar saw free this recently "
+        "(0: always), s",
     )
     mover_way_s: float = Field(
         default=6.0, ge=0,
@@ -1085,11 +1086,6 @@ class RobotAgent:
                                    and float(np.linalg.eigvalsh(fcv)[-1]) <= KNOWN_SIGMA**2):
                     # standing still (its centre, or the face it turns to the sensors,
                     # whose range is surer): the blocking-object rule deals with it
-                    continue
-                if (not from_other and self.opts.mover_entered_s > 0
-                        and t - max(trk.entered_t, trk.born_t) > self.opts.mover_entered_s):
-                    # none of it came where the sonar saw nothing lately: a static object
-                    # passed by, whose returns slide along its face as a moving one's do
                     continue
                 grow, grow_s = 0.15, 1e9
                 u = trk.velocity / speed

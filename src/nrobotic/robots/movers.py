@@ -96,8 +96,6 @@ class Track:
     face_cov: Array | None = None
     #: the last time a sighting of it entered space seen free (``Sighting.entered``)
     entered_t: float = -math.inf
-    #: when the track began
-    born_t: float = -math.inf
 
     @property
     def velocity(self) -> Array:
@@ -221,7 +219,7 @@ class MoverTracks:
             cov[:2, :2] = s.cov
             cov[2:, 2:] = np.eye(2) * v0
             trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t,
-                        entered_t=t if s.entered else -math.inf, born_t=t)
+                        entered_t=t if s.entered else -math.inf)
             trk.start_face(s)
             kept.append(trk)
         self.tracks = kept
