@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import Point, Polygon
 
 from nrobotic.bus import MemoryBus
 from nrobotic.config import ManualClock
@@ -446,77 +446,3 @@ def test_a_track_of_an_object_driving_past_does_not_veer_towards_the_robot() -> 
 
     assert track(fit=True) < 1.0
     assert track(fit=False) > 2.0
-
-
-def _sweep_of(pose: tuple[float, float, float], boxes: list[Polygon],
-              discs: list[tuple[float, float, float]]):  # type: ignore[no-untyped-def]
-    from nrobotic.robots.groundtruth import Scene, polygon_edges
-    from nrobotic.robots.sensors import InfraredOptions, SensorSuite, UltrasonicOptions
-
-    suite = SensorSuite(UltrasonicOptions(range_scale=2.0), InfraredOptions(range_scale=2.0),
-                        mount_radius=0.5, noise=False)
-    edges = np.vstack([polygon_edges(b) for b in boxes]) if boxes else np.zeros((0, 4))
-    return suite.sweep(pose, Scene(edges, np.array(discs).reshape(-1, 3)))
-
-
-def _entered_per_sweep(poses: list[tuple[float, float, float]], boxes: list[Polygon],
-                       discs_at: list[list[tuple[float, float, float]]]) -> list[int]:
-    """Sweep after sweep, 0.1 s apart: how many returns entered seen-free space."""
-    from nrobotic.robots.movers import Cones, FreeSpace
-
-    free = FreeSpace((-20.0, -20.0, 20.0, 20.0))
-    out = []
-    for k, (pose, discs) in enumerate(zip(poses, discs_at, strict=True)):
-        t = 0.1 * k
-        sweep = _sweep_of(pose, boxes, discs)
-        hits = sweep.hits()
-        out.append(int(free.entered(hits.origins, hits.directions, hits.ranges,
-                                    hits.half_angle, t).sum()))
-        free.mark(Cones.from_sweep(sweep), t, np.array(pose[:2]))
-    return out
-
-
-def test_a_box_passed_by_never_enters_seen_free_space() -> None:
-    """A robot drives past a pallet 2-3 m off: the sonar returns slide along its face
-    from sweep to sweep, yet no return's arc lies in space seen free."""
-    pallet = Polygon([(4, 2), (6, 2), (6, 3.5), (4, 3.5)])
-    poses = [(0.2 * k, 0.0, 0.0) for k in range(50)]
-    got = _entered_per_sweep(poses, [pallet], [[] for _ in poses])
-    assert sum(got) == 0
-
-
-def test_an_object_coming_on_or_crossing_enters_seen_free_space() -> None:
-    """A forklift-sized disc coming at the standing robot, and one crossing in front of
-    it: within a few sweeps their returns lie where the sonar saw nothing before."""
-    still = [(0.0, 0.0, 0.0)] * 30
-    coming = [[(9.0 - 0.2 * k, 0.5, 1.0)] for k in range(30)]
-    got = _entered_per_sweep(still, [], coming)
-    assert sum(got[:3]) == 0 and sum(got[5:]) >= 10
-    crossing = [[(-6.0 + 0.25 * k, 5.0, 1.0)] for k in range(30)]
-    got = _entered_per_sweep(still, [], crossing)
-    assert sum(got[:3]) == 0 and sum(got[8:]) >= 10
-
-
-def test_escape_is_closed_by_the_returns_within_a_disc_that_never_entered_free_space() -> None:
-    """A pallet passed by can give tracks whose discs cover its own returns; unless such
-    a track's returns entered space the sonar saw free, they are no moving object's own
-    and still close the way through the pallet."""
-    def crosses(entered: bool) -> bool:
-        agent, _bus, clock = _agent_pair()
-        try:
-            clock.advance(1.0)
-            coming = Disc(15.0, 9.4, -4.0, 0.0, 1.5, sure=True)
-            pallet = np.array([[x, 11.6] for x in np.arange(7.0, 13.01, 0.3)])
-            # a phantom on the pallet, seeming to drive off north (the way the robot
-            # would flee)
-            phantom = Disc(10.0, 11.8, 0.0, 4.0, 2.0, sure=True, entered=entered)
-            agent._last_hits = pallet
-            out = agent.mover_keep_out(discs=[coming, phantom])
-            assert out is not None and out.target is not None
-            way = LineString([agent.position, out.target])
-            return bool(way.distance(LineString(pallet)) < agent.radius)
-        finally:
-            agent.stop()
-
-    assert not crosses(entered=False)
-    assert crosses(entered=True)  # the returns swallowed: the way north looks open

@@ -69,7 +69,6 @@ from nrobotic.robots.movers import (
     Cones,
     Disc,
     Escape,
-    FreeSpace,
     MoverTracks,
     Sighting,
     Track,
@@ -125,12 +124,6 @@ class AgentOptions(BaseModel):
     )
     mover_memory_s: float = Field(
         default=1.0, ge=0, description="how long a moving object out of sight is remembered, s"
-    )
-    mover_entered_s: float = Field(
-        default=2.0, ge=0,
-        description="the returns within a tracked object's disc close no way out of its "
-        "way only while its returns entered space the sonar saw free this recently "
-        "(0: always), s",
     )
     mover_way_s: float = Field(
         default=6.0, ge=0,
@@ -247,8 +240,6 @@ class RobotAgent:
         self._last_hits = np.zeros((0, 2))
         self.movers: list[Sighting] = []
         self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
-        #: where the sonar lately saw nothing: what enters it moves
-        self.free_space = FreeSpace(self.map_msg.bounds)
         #: the moving objects other robots track, their latest message by robot id
         self.shared: dict[str, MoversMsg] = {}
         self._movers_published = False
@@ -645,12 +636,8 @@ class RobotAgent:
                 cones.append(Cones.from_sweep(sweep))
             return fit_disc(cones[0], np.unique(hit_cone[mask]), c, viewer)
 
-        entered = self.free_space.entered(hits.origins[new], hits.directions[new],
-                                          hits.ranges[new], hits.half_angle[new], t)
-        self.free_space.mark(Cones.from_sweep(sweep), t, self.position)
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
-                                lateral=lateral, viewer=self.position, refine=refine,
-                                entered=entered)
+                                lateral=lateral, viewer=self.position, refine=refine)
         self._track_movers(t)
         self._publish_movers(t)
         self.estimator.add(hits, t, discs if discs else None)
@@ -1113,11 +1100,8 @@ class RobotAgent:
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
-            entered = (from_other or self.opts.mover_entered_s <= 0
-                       or t - trk.entered_t <= self.opts.mover_entered_s)
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
-                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
-                            entered))
+                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread))
         return out
 
     def mover_ways(
@@ -1288,9 +1272,7 @@ class RobotAgent:
         # the gaps to their discs already count them
         hits = self._last_hits
         for d in discs:
-            # not those of a track that never entered space seen free: a static object
-            # passed by, whose returns would then close no way through it
-            if len(hits) and d.entered:
+            if len(hits):
                 hits = hits[np.hypot(hits[:, 0] - d.x, hits[:, 1] - d.y) > d.radius]
         seen = cKDTree(hits) if len(hits) else None
         touch = self.radius + 0.05
@@ -1403,7 +1385,7 @@ def _clusters(
     points: Array, link_m: float, moving: npt.NDArray[np.bool_], min_moving: float,
     covs: Array, lateral: Array, viewer: Array | None = None, shape_frac: float = 0.3,
     refine: Callable[[npt.NDArray[np.bool_], Array], tuple[Array, Array, float] | None]
-    | None = None, entered: npt.NDArray[np.bool_] | None = None,
+    | None = None,
 ) -> list[Sighting]:
     """Single-linkage groups of ``points`` of which at least ``min_moving`` are ``moving``,
     as sightings. Two returns are linked within ``link_m`` plus the larger of their
@@ -1415,9 +1397,7 @@ def _clusters(
     ``(shape_frac · half-width)²``, since which part of a wide object's face the
     returns come from changes from sweep to sweep; the range to the face does not.
     Where ``refine`` (given a group's mask and that centre) fits the group's object,
-    its centre, covariance and radius stand instead (:func:`movers.fit_disc`).
-    ``entered`` marks the returns that lay in space seen free a moment before: a
-    group with one is ``Sighting.entered`` (every group, without it)."""
+    its centre, covariance and radius stand instead (:func:`movers.fit_disc`)."""
     if len(points) == 0 or not moving.any():
         return []
     reach = link_m + float(lateral.max(initial=0.0))
@@ -1445,15 +1425,13 @@ def _clusters(
         # centre is no surer than a fraction of its half-width, however precise
         # each return is
         floor = (shape_frac * (r - 0.3)) ** 2
-        went = True if entered is None else bool(entered[mask].any())
         fitted = None if refine is None or dist <= 1e-6 else refine(mask, c)
         if fitted is not None:
             fc, fcov, fr = fitted
             out.append(Sighting(float(fc[0]), float(fc[1]), fr + 0.3, fcov, face=c,
-                                face_cov=_with_floor(cov, los, dist, floor), entered=went))
+                                face_cov=_with_floor(cov, los, dist, floor)))
             continue
-        out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor),
-                            entered=went))
+        out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor)))
     return out
 
 

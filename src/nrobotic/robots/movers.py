@@ -59,9 +59,6 @@ class Sighting:
     #: turned to the robot, and its covariance (sure along the line of sight)
     face: Array | None = None
     face_cov: Array | None = None
-    #: a return of it lay where the sonar saw nothing a moment before
-    #: (:meth:`FreeSpace.entered`): the object moved there
-    entered: bool = True
 
 
 def return_covariances(
@@ -94,8 +91,6 @@ class Track:
     #: depth behind it is not): whether the object moves along the line of sight
     face_state: Array | None = None
     face_cov: Array | None = None
-    #: the last time a sighting of it entered space seen free (``Sighting.entered``)
-    entered_t: float = -math.inf
 
     @property
     def velocity(self) -> Array:
@@ -137,8 +132,6 @@ class Track:
             self.face_state, self.face_cov = _kalman(
                 self.face_state, self.face_cov, dt, s.face, s.face_cov, accel_sigma)
         self.t = self.last_seen = t
-        if s.entered:
-            self.entered_t = t
         self.hits += 1
         self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
 
@@ -218,8 +211,7 @@ class MoverTracks:
             cov = np.zeros((4, 4))
             cov[:2, :2] = s.cov
             cov[2:, 2:] = np.eye(2) * v0
-            trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t,
-                        entered_t=t if s.entered else -math.inf)
+            trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t)
             trk.start_face(s)
             kept.append(trk)
         self.tracks = kept
@@ -242,9 +234,6 @@ class Disc:
     #: standard deviation of its velocity across its heading, m/s: :func:`min_gap` also
     #: tries the velocity turned that far (times ``FAN_SIGMAS``) to either side
     spread: float = 0.0
-    #: its returns lately entered space seen free (``Track.entered_t``): the returns
-    #: within it are its own, and close no way out
-    entered: bool = True
 
 
 #: how many standard deviations of ``Disc.spread`` the velocity hypotheses lie apart
@@ -578,122 +567,3 @@ def fit_disc(
     e = centres - c
     cov = (e * w[:, None]).T @ e + np.eye(2) * step_m**2 / 12.0
     return c, cov, float(w @ rad)
-
-
-class FreeSpace:
-    """Where the sonar lately saw nothing: for each cell of a grid over the map, the
-    last time its centre lay inside an ultrasonic cone, nearer than that cone read.
-
-    A static object is never inside that space: every cone that reaches it stops at
-    its face. A moving one enters it: the face of an object coming on, or the leading
-    side of one crossing, lies where a sweep a moment ago saw nothing. A return whose
-    whole arc (every point of its cone at its range) lies in space seen free before
-    this sweep came from something that moved there (:meth:`entered`). A box passed
-    by gives returns that slide along its face from sweep to sweep, much as a moving
-    object's do, but never one whose arc lies all in seen-free space: the arc holds
-    the face's nearest point, which no cone saw free.
-    """
-
-    def __init__(self, bounds: tuple[float, float, float, float], cell_m: float = 0.25,
-                 margin_m: float = 0.25, margin_sigmas: float = 3.0,
-                 reach_m: float = 8.0) -> None:
-        self.x0, self.y0, x1, y1 = (float(b) for b in bounds)
-        self.cell = cell_m
-        self.nx = max(1, math.ceil((x1 - self.x0) / cell_m))
-        self.ny = max(1, math.ceil((y1 - self.y0) / cell_m))
-        self.last = np.full((self.nx, self.ny), -np.inf)
-        #: a cell is freed only this far (plus ``margin_sigmas`` of the range noise)
-        #: short of the reading, beyond half its diagonal: the cell holding a face
-        #: is never freed by a cone that saw the face
-        self.margin = margin_m + cell_m / math.sqrt(2.0)
-        self.margin_sigmas = margin_sigmas
-        #: cells are freed no farther than this from the robot (the cost of a sweep
-        #: grows with its square), metres
-        self.reach = reach_m
-        self.rho = 0.8
-
-    def _index(self, pts: Array) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp],
-                                          npt.NDArray[np.bool_]]:
-        ix = np.floor((pts[:, 0] - self.x0) / self.cell).astype(np.intp)
-        iy = np.floor((pts[:, 1] - self.y0) / self.cell).astype(np.intp)
-        ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
-        return np.clip(ix, 0, self.nx - 1), np.clip(iy, 0, self.ny - 1), ok
-
-    def mark(self, cones: Cones, t: float, centre: Array) -> None:
-        """Free, at time ``t``, the cells whose centres lie inside a cone (of half-angle
-        > 0), nearer than its reading (its range where it read nothing) by the margin.
-
-        The cones are taken from the robot's ``centre``, each reaching as far from it
-        as its reading does from the mount: a ring's cones, each from its own mount
-        point, leave a strip between neighbours no sensor reads, too narrow for an
-        object to hide in, but wide enough to keep every arc from lying wholly in
-        seen-free space."""
-        wide = cones.half_angle > 0
-        if not wide.any():
-            return
-        c = cones.subset(wide)
-        mount = np.linalg.norm(c.origins - centre[None, :], axis=1)
-        read = np.where(np.isfinite(c.ranges), c.ranges, c.max_range) + mount
-        limit = np.minimum(read - self.margin - self.margin_sigmas * c.sigma, self.reach)
-        reach = float(limit.max(initial=0.0))
-        if reach <= 0:
-            return
-        ix0, iy0, _ = self._index((centre - reach)[None])
-        ix1, iy1, _ = self._index((centre + reach)[None])
-        mx, my = np.meshgrid(np.arange(ix0[0], ix1[0] + 1), np.arange(iy0[0], iy1[0] + 1),
-                             indexing="ij")
-        gx, gy = mx.ravel(), my.ravel()
-        v = np.column_stack([self.x0 + (gx + 0.5) * self.cell - centre[0],
-                             self.y0 + (gy + 0.5) * self.cell - centre[1]])
-        dist2 = np.einsum("mk,mk->m", v, v)
-        near = dist2 < reach**2
-        gx, gy, v, dist2 = gx[near], gy[near], v[near], dist2[near]
-        # each cell against the cone whose axis lies nearest its bearing (the ring's
-        # cones tile the plane about the centre, so that is the one holding it, and a
-        # cell on the edge between two goes to either)
-        axes = np.arctan2(c.axes[:, 1], c.axes[:, 0])
-        order = np.argsort(axes)
-        sorted_axes = axes[order]
-        bearing = np.arctan2(v[:, 1], v[:, 0])
-        k = np.searchsorted(sorted_axes, bearing)
-        lo_k = order[(k - 1) % len(order)]
-        hi_k = order[k % len(order)]
-        off_lo = np.abs((bearing - axes[lo_k] + np.pi) % (2.0 * np.pi) - np.pi)
-        off_hi = np.abs((bearing - axes[hi_k] + np.pi) % (2.0 * np.pi) - np.pi)
-        cone = np.where(off_lo <= off_hi, lo_k, hi_k)
-        off = np.minimum(off_lo, off_hi)
-        free = (off <= c.half_angle[cone]) & (dist2 < limit[cone] ** 2)
-        self.last[gx[free], gy[free]] = t
-
-    def entered(self, hits_origins: Array, hits_dirs: Array, ranges: Array,
-                half_angle: Array, t: float, recent_s: float = 3.0,
-                samples: int = 25) -> npt.NDArray[np.bool_]:
-        """For each return: was every cell within ``0.8`` of a cell of its arc seen free
-        within ``recent_s`` before ``t`` (and not at ``t``: call this before
-        :meth:`mark`)?
-
-        The arc's neighbourhood holds, for a static object, a cell whose centre lies
-        inside the object, which no cone ever frees (a cone holding that centre reads
-        no farther than it); the arc itself may lie in cells mostly in front of a
-        face or round a corner, which the sonar did see free."""
-        n = len(ranges)
-        if n == 0:
-            return np.zeros(0, dtype=bool)
-        a = np.linspace(-1.0, 1.0, samples)[None, :] * np.asarray(half_angle)[:, None]
-        d = np.asarray(hits_dirs, dtype=float)
-        cos, sin = np.cos(a), np.sin(a)
-        dx = cos * d[:, :1] - sin * d[:, 1:]
-        dy = sin * d[:, :1] + cos * d[:, 1:]
-        r = np.asarray(ranges, dtype=float)[:, None]
-        px = hits_origins[:, :1] + r * dx
-        py = hits_origins[:, 1:] + r * dy
-        rho = self.rho * self.cell
-        ok = np.ones(n, dtype=bool)
-        for ox in (-rho, 0.0, rho):
-            for oy in (-rho, 0.0, rho):
-                pts = np.column_stack([(px + ox).ravel(), (py + oy).ravel()])
-                ix, iy, inside = self._index(pts)
-                seen = self.last[ix, iy]
-                good = inside & (seen >= t - recent_s) & (seen < t)
-                ok &= good.reshape(n, samples).all(axis=1)
-        return ok
