@@ -222,3 +222,32 @@ def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
         assert min(b.distance(Point(*start)) for b in boxes) >= r
     finally:
         sim.close()
+
+
+def test_a_plan_on_the_move_that_fails_is_made_again_once_stopped() -> None:
+    """A plan made on the move has a short budget; when it finds nothing the robot stops
+    and plans again from where it stands with the full budget, and fails only if that
+    finds nothing either (here every plan on the move is made to fail)."""
+    sim = Sim(load_scenario(SCENARIOS / "fig10_unknown.json"))
+    (agent,) = sim.agents
+    agent.opts = agent.opts.model_copy(update={"plan_time_limit_s": 0.3})
+    plan = agent.plan
+    failed_on_the_move: list[float] = []
+    speeds_at_full_plans: list[float] = []
+
+    def plan_failing_on_the_move(reason: str, trigger_ns: int | None = None,
+                                 on_the_move: bool = False, **kw: object) -> bool:
+        if on_the_move:
+            failed_on_the_move.append(agent.sim_s())
+            return False
+        if failed_on_the_move:
+            speeds_at_full_plans.append(agent.robot.speed)
+        return plan(reason, trigger_ns, on_the_move=False, **kw)  # type: ignore[arg-type]
+
+    agent.plan = plan_failing_on_the_move  # type: ignore[method-assign]
+    summary = sim.run(400)
+    (r1,) = summary["robots"]  # type: ignore[misc]
+    assert failed_on_the_move, "no plan was made on the move"
+    assert r1["outcome"] == "succeeded", r1
+    assert r1["min_obstacle_clearance"] >= 0, r1
+    assert speeds_at_full_plans and max(speeds_at_full_plans) < 0.02

@@ -583,6 +583,7 @@ class RobotAgent:
         self.path = None
         self.state = state
         self.aside = False
+        self._stopped_plan = None
         self.follower.stop()
 
     def _fail(self, reason: str) -> None:
@@ -750,6 +751,8 @@ class RobotAgent:
         return False
 
     aside: bool = False
+    # a plan on the move that failed, to make again once stopped: reason, trigger, failure
+    _stopped_plan: tuple[str, int | None, str] | None = None
 
     def _clear_of_robots(self, p: Array, targets: Array) -> npt.NDArray[np.bool_]:
         """Which straight moves from ``p`` to ``targets`` keep clear of the other robots'
@@ -813,7 +816,18 @@ class RobotAgent:
             self._left_path = False
             off = LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3
             if off and not self.plan("off the path after a moving object", on_the_move=True):
-                self._fail("no path after getting out of a moving object's way")
+                self._stopped_plan = ("off the path after a moving object", None,
+                                      "no path after getting out of a moving object's way")
+                return self.brake()
+        if self._stopped_plan is not None:
+            # a plan on the move found nothing within its short budget: stop, then plan
+            # from where the robot stands with the full budget (before failing)
+            if self.robot.speed >= 0.02:
+                return self.brake()
+            reason, trigger, failure = self._stopped_plan
+            self._stopped_plan = None
+            if not self.plan(reason, trigger):
+                self._fail(failure)
                 return np.zeros(2)
         if self.state == "yielding" and self.hold_since is None and not self._way_hold:
             self.state = "moving"
@@ -824,10 +838,10 @@ class RobotAgent:
             if grown is not None:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
-                if not self.plan("more of a sensed object seen", self.t0_ns + int(t * 1e9),
-                                 on_the_move=True):
-                    self._fail("goal unreachable: the sensed objects close every way")
-                if self.path is None:
+                seen = self.t0_ns + int(t * 1e9)
+                if not self.plan("more of a sensed object seen", seen, on_the_move=True):
+                    self._stopped_plan = ("more of a sensed object seen", seen,
+                                          "goal unreachable: the sensed objects close every way")
                     return self.brake()
                 return self.follower.command(self.robot, dt)
             if self.blocked_since is None:
