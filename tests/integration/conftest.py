@@ -22,6 +22,22 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "src" / "nrobotic" / "data" / "scenarios"
 
+#: a one-robot trip of a few simulated seconds round one box: for tests of what goes
+#: round a run (recording, credentials), not of the robot's behaviour
+SHORT_SCENARIO = {
+    "name": "short_trip",
+    "bounds": [0, 0, 20, 20],
+    "obstacles": [{"polygon": [[8, 8], [12, 8], [12, 12], [8, 12]]}],
+    "robots": [{"id": "r1", "start": [2, 2], "radius": 0.3, "max_speed": 2.0}],
+    "missions": [{"robot": "r1", "goal": [18, 18]}],
+}
+
+
+def short_scenario(folder: Path) -> Path:
+    path = folder / "short_trip.json"
+    path.write_text(json.dumps(SHORT_SCENARIO))
+    return path
+
 
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

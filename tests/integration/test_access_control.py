@@ -22,7 +22,14 @@ from nrobotic.bus import Endpoints, ZenohBus
 from nrobotic.keys import Keys
 from nrobotic.platform import client
 from nrobotic.platform.security import credentials_extra
-from tests.integration.conftest import SCENARIOS, Procs, free_port, nrobotic, run_launch, wait_for
+from tests.integration.conftest import (
+    Procs,
+    free_port,
+    nrobotic,
+    run_launch,
+    short_scenario,
+    wait_for,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -200,7 +207,7 @@ def test_launch_with_security_runs_every_process_under_the_list(tmp_path: Path) 
                                   "--operators", "op1"),
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    code, summary, log = run_launch(tmp_path, SCENARIOS / "paper_simple.json", 10, 90,
+    code, summary, log = run_launch(tmp_path, short_scenario(tmp_path), 10, 90,
                                     extra=["--security", str(sec)])
     assert code == 0, log[-2000:]
     assert [r["outcome"] for r in summary["robots"]] == ["succeeded"]  # type: ignore[index]

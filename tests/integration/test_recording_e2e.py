@@ -26,7 +26,7 @@ from nrobotic.messages import Event, Liveliness, MapMsg, Pose, encode
 from nrobotic.platform.reader import read_recording
 from nrobotic.platform.recorder import RecordingWriter, model_schema
 
-from .conftest import SCENARIOS, Procs, free_port, nrobotic, run_launch, wait_for
+from .conftest import Procs, free_port, nrobotic, run_launch, short_scenario, wait_for
 
 pytestmark = [pytest.mark.integration]
 
@@ -237,12 +237,12 @@ def test_replay_of_a_truncated_file_plays_what_was_recovered(procs: Procs,
 
 
 def test_launch_records_by_default(tmp_path: Path) -> None:
-    code, summary, out = run_launch(tmp_path, SCENARIOS / "paper_simple.json", 10, 120)
+    code, summary, out = run_launch(tmp_path, short_scenario(tmp_path), 10, 120)
     assert code == 0, out
-    (recording,) = (tmp_path / "runs").glob("paper_simple-*/paper_simple-*.mcap")
+    (recording,) = (tmp_path / "runs").glob("short_trip-*/short_trip-*.mcap")
     rec = read_recording(recording)
     assert rec.complete and not rec.problems
-    assert rec.metadata["nrobotic.scenario"]["name"] == "paper_simple"
+    assert rec.metadata["nrobotic.scenario"]["name"] == "short_trip"
     topics = {c.topic for c in rec.channels.values()}
     assert {"nrobotic/default/map", "nrobotic/default/robots/r1/pose",
             "nrobotic/default/robots/r1/alive", "nrobotic/default/mission_requests"} <= topics

@@ -85,15 +85,23 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["min_moving_clearance"] >= 0, r  # the patrolling cart never reaches one
 
 
-@pytest.mark.xfail(reason="a robot can still touch the forklift, or an unreported pallet "
-                   "while getting out of its way (robot runs in contact: about 1 in 50; "
-                   "benchmarks/results/moving_objects.json)", strict=False)
 def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
     # at --time-scale 2: six robot processes at 5x keep two cores busy, and late control
     # ticks make contacts far likelier (docs/architecture.md, "Time scale and load")
     code, summary, out = run_launch(tmp_path, SCENARIOS / "warehouse6.json", 2, 400)
+    # every mission succeeds within the bound (no deadlock), robots never touch
     assert code == 0, out
-    _assert_safe(summary)
+    robots = _robots(summary)
+    assert len(robots) == 6
+    for r in robots:
+        assert r["outcome"] == "succeeded", r
+        assert r["min_robot_clearance"] is None or r["min_robot_clearance"] >= 0, r
+    worst = min(min(r["min_static_clearance"], r["min_moving_clearance"]) for r in robots)
+    if worst < 0:
+        # open: a robot can still touch the forklift, or an unreported pallet while
+        # getting out of its way (about 1 robot run in 50; rates measured by
+        # benchmarks/moving_objects.py in benchmarks/results/moving_objects.json)
+        pytest.xfail(f"a contact with an object in warehouse6 (min clearance {worst:.2f} m)")
 
 
 # -- a fleet started by hand -----------------------------------------------------------

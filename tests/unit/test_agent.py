@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
@@ -90,32 +89,6 @@ def test_moving_object_is_not_reported_as_a_static_obstacle() -> None:
     assert r["min_obstacle_clearance"] >= 0
     # the cart crossed the robot's way, and the map did not get a ghost wall for it
     assert not [o for o in sim.coord.map.obstacles.values() if o.source == "discovered"]
-
-
-@pytest.mark.parametrize("name", ["crossing4"])
-def test_crossing_in_process(name: str) -> None:
-    sim = Sim(load_scenario(SCENARIOS / f"{name}.json"))
-    summary = sim.run(300)
-    for r in summary["robots"]:  # type: ignore[union-attr]
-        assert r["outcome"] == "succeeded", r
-        assert r["min_obstacle_clearance"] >= 0, r
-        assert r["min_robot_clearance"] >= 0, r
-
-
-def test_warehouse6_in_process_everyone_arrives() -> None:
-    sim = Sim(load_scenario(SCENARIOS / "warehouse6.json"), seed=1)
-    summary = sim.run(400)
-    robots = summary["robots"]
-    for r in robots:  # type: ignore[union-attr]
-        assert r["outcome"] == "succeeded", r
-    worst = min(
-        min(r["min_obstacle_clearance"], r["min_robot_clearance"])  # type: ignore[index]
-        for r in robots  # type: ignore[union-attr]
-    )
-    if worst < 0:
-        # open: a robot can still touch the forklift, or an unreported pallet while
-        # getting out of its way (rates in benchmarks/results/moving_objects.json)
-        pytest.xfail(f"a contact in warehouse6 (min clearance {worst:.2f} m)")
 
 
 def _tell_mover(sim: Sim, x: float, y: float, vx: float, vy: float) -> None:
