@@ -28,11 +28,13 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.launch import LaunchOptions, launch
+from nrobotic.platform.reader import read_recording
 
 HERE = Path(__file__).resolve().parent
 
@@ -65,6 +67,8 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         summary=work / f"ring{n}-summary.json",
     ))
     wall = time.monotonic() - t0
+    rec = read_recording(Path(summary["recording"]))
+    events = [json.loads(m.data) for m in rec.messages if m.channel.topic.endswith("/events")]
     rt = summary["runtime"]
     robots = {k: v for k, v in rt["processes"].items() if k.startswith("robot-")}
     cpu = [v["cpu_percent"] for v in robots.values()]
@@ -75,6 +79,11 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         "succeeded": sum(1 for r in summary["robots"] if r["outcome"] == "succeeded"),
         "wall_s": round(wall, 1),
         "replans": sum(r["replans"] for r in summary["robots"]),
+        # why the robots replanned, and why any failed (from the recorded events)
+        "replan_reasons": dict(Counter(e["reason"] for e in events
+                                       if e["kind"] == "replanning").most_common()),
+        "failures": [f"{r['id']}: {r['reason']}" for r in summary["robots"]
+                     if r["outcome"] != "succeeded"],
         "replan_latency_s": rt["replan_latency_s"],
         "replan_compute_ms": rt["replan_compute_ms"],
         "pose_latency_ms": rt["pose_latency_ms"],
