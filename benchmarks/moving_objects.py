@@ -9,7 +9,9 @@ For each scenario (a bundled name or a JSON file):
   agent on the in-memory bus, simulated time stepped by hand; one seed per run, which
   seeds the sensors' noise), two at a time;
 * ``--process K`` real ``nrobotic launch`` runs (router, coordinator, one process per
-  robot over Zenoh on loopback, ``--time-scale``), one at a time.
+  robot over Zenoh on loopback, ``--time-scale``), one at a time; not recorded unless
+  ``--record`` (a plain ``nrobotic launch`` records, with a recorder process on the
+  same cores).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -67,14 +69,14 @@ def in_process(path: str, seed: int) -> dict[str, Any]:
             "robots": _robots(summary)}
 
 
-def as_processes(path: Path, scale: float, k: int) -> dict[str, Any]:
+def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict[str, Any]:
     from nrobotic.planner.scenario import load_scenario
     from nrobotic.platform.launch import LaunchOptions, launch
 
     with tempfile.TemporaryDirectory() as work:
         t0 = time.perf_counter()
         summary = launch(path, load_scenario(path), LaunchOptions(
-            time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=False,
+            time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=record,
             progress=False))
     return {"run": k, "wall_s": round(time.perf_counter() - t0, 1),
             "robots": _robots(summary)}
@@ -120,6 +122,9 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--process", type=int, default=4)
     ap.add_argument("--time-scale", type=float, default=5.0)
+    ap.add_argument("--record", action="store_true",
+                    help="process runs record to MCAP, as a plain `nrobotic launch` does "
+                    "(a recorder process on the same cores)")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
     args = ap.parse_args()
     results: dict[str, Any] = {
@@ -137,7 +142,7 @@ def main() -> int:
                 entry["in_process"].append(run)
                 print(_line(f"{name} in-process seed {run['seed']}", run), flush=True)
         for k in range(1, args.process + 1):
-            run = as_processes(path, args.time_scale, k)
+            run = as_processes(path, args.time_scale, k, args.record)
             entry["processes"].append(run)
             print(_line(f"{name} processes run {k}", run), flush=True)
         entry["totals_in_process"] = totals(entry["in_process"])
