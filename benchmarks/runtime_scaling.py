@@ -34,7 +34,7 @@ from typing import Any
 
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.launch import LaunchOptions, launch
-from nrobotic.platform.reader import read_recording
+from nrobotic.platform.reader import decode_run, read_recording
 
 HERE = Path(__file__).resolve().parent
 
@@ -67,8 +67,8 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         summary=work / f"ring{n}-summary.json",
     ))
     wall = time.monotonic() - t0
-    rec = read_recording(Path(summary["recording"]))
-    events = [json.loads(m.data) for m in rec.messages if m.channel.topic.endswith("/events")]
+    events = [e for evs in decode_run(read_recording(Path(summary["recording"]))).data
+              .events.values() for e in evs]
     rt = summary["runtime"]
     robots = {k: v for k, v in rt["processes"].items() if k.startswith("robot-")}
     cpu = [v["cpu_percent"] for v in robots.values()]
@@ -80,8 +80,8 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         "wall_s": round(wall, 1),
         "replans": sum(r["replans"] for r in summary["robots"]),
         # why the robots replanned, and why any failed (from the recorded events)
-        "replan_reasons": dict(Counter(e["reason"] for e in events
-                                       if e["kind"] == "replanning").most_common()),
+        "replan_reasons": dict(Counter(e.reason for e in events
+                                       if e.kind == "replanning").most_common()),
         "failures": [f"{r['id']}: {r['reason']}" for r in summary["robots"]
                      if r["outcome"] != "succeeded"],
         "replan_latency_s": rt["replan_latency_s"],
