@@ -35,7 +35,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
-from shapely.ops import substring
 
 from nrobotic.bus import Bus, Handle
 from nrobotic.config import SimClock
@@ -57,6 +56,7 @@ from nrobotic.messages import (
     encode,
 )
 from nrobotic.planner import make_planner
+from nrobotic.planner.polyline import cut, locate
 from nrobotic.planner.scenario import RobotSpec, Scenario
 from nrobotic.planner.world import World, path_length
 from nrobotic.platform.mapservice import GlobalMap, world_from_map
@@ -422,22 +422,35 @@ class RobotAgent:
         return _priority_key(self.mission.priority if self.mission else -(10**9), self.id)
 
     def remaining(self) -> LineString | None:
+        rest = self._rest()
+        return None if rest is None else LineString(rest)
+
+    def _rest(self) -> list[tuple[float, float]] | None:
+        """The path's vertices from the point nearest the robot to its end (asked for
+        several times a tick)."""
         if self.path is None or len(self.path) < 2:
             return None
-        line = LineString(self.path)
-        at = line.project(Point(self.robot.x, self.robot.y))
-        rest = substring(line, at, line.length)
-        return rest if isinstance(rest, LineString) and rest.length > 1e-9 else None
+        here = (self.robot.x, self.robot.y)
+        memo = self._rest_memo
+        if memo is not None and memo[0] is self.path and memo[1] == here:
+            return memo[2]
+        pts = self.path.tolist()
+        rest = cut(pts, locate(pts, *here), math.inf)
+        self._rest_memo = (self.path, here, rest)
+        return rest
+
+    _rest_memo: tuple[Array, tuple[float, float], list[tuple[float, float]] | None] | None = None
 
     def ahead(self, distance: float) -> LineString | None:
         """The remaining path from the robot's position, cut after ``distance`` metres."""
-        rest = self.remaining()
+        rest = self._rest()
         if rest is None:
             return None
-        start = LineString([(self.robot.x, self.robot.y), rest.coords[0]])
-        line = LineString([*start.coords[:1], *rest.coords]) if start.length > 1e-9 else rest
-        cut = substring(line, 0.0, min(distance, line.length))
-        return cut if isinstance(cut, LineString) else None
+        here = (self.robot.x, self.robot.y)
+        if math.hypot(rest[0][0] - here[0], rest[0][1] - here[1]) > 1e-9:
+            rest = [here, *rest]
+        part = cut(rest, 0.0, distance)
+        return None if part is None else LineString(part)
 
     # -- planning (step A) -----------------------------------------------------------
 
@@ -1461,10 +1474,9 @@ def _path_ahead(o: Other, pose: Pose, horizon_s: float) -> LineString | None:
     """Another robot's path from where it is, over the next ``horizon_s`` at its top speed."""
     if len(o.path) < 2:
         return None
-    line = LineString(o.path)
-    at = line.project(Point(pose.x, pose.y))
+    at = locate(o.path, pose.x, pose.y)
     speed = max(math.hypot(pose.vx, pose.vy), 0.5)
-    cut = substring(line, at, min(line.length, at + speed * horizon_s + 2 * pose.radius))
-    if not isinstance(cut, LineString) or cut.length <= 0:
+    part = cut(o.path, at, at + speed * horizon_s + 2 * pose.radius)
+    if part is None:
         return None
-    return LineString([(pose.x, pose.y), *cut.coords])
+    return LineString([(pose.x, pose.y), *part])
