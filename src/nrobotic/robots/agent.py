@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
+from shapely.ops import nearest_points
 
 from nrobotic.bus import Bus, Handle
 from nrobotic.config import SimClock
@@ -540,7 +541,7 @@ class RobotAgent:
         free = world.free.buffer(-0.05)
         if free.is_empty:
             return None
-        near = shapely.ops.nearest_points(free, Point(p))[0]
+        near = nearest_points(free, Point(p))[0]
         q = np.array([near.x, near.y])
         if np.linalg.norm(q - p) > 3 * max(self.radius, 0.5) + self.opts.clearance:
             return None
