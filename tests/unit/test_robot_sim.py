@@ -70,6 +70,28 @@ def test_ray_against_a_circle_is_exact_not_its_polygon() -> None:
     assert cast_rays(np.array([[15.0, 11.5]]), _ray(0.3), scene)[0] == 0.0  # inside
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_casting_against_the_near_part_of_a_scene_reads_the_same_within_reach(
+        seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(0, 30, (60, 2))
+    edges = np.hstack([starts, starts + rng.uniform(-4, 4, (60, 2))])
+    circles = np.column_stack([rng.uniform(0, 30, (15, 2)), rng.uniform(0.2, 2, 15)])
+    scene = Scene(edges, circles)
+    for x, y in rng.uniform(0, 30, (10, 2)):
+        reach = float(rng.uniform(1, 8))
+        near = scene.near(x, y, reach)
+        assert len(near.edges) < len(scene.edges)  # it leaves something out
+        origins = np.array([x, y]) + rng.uniform(-0.3, 0.3, (50, 2))
+        ang = rng.uniform(0, 2 * math.pi, 50)
+        dirs = np.column_stack([np.cos(ang), np.sin(ang)])
+        full = cast_rays(origins, dirs, scene)
+        cut = cast_rays(origins, dirs, near)
+        within = full <= reach - 0.3
+        assert np.array_equal(full[within], cut[within])
+        assert (cut[~within] > reach - 0.3).all()
+
+
 def test_walls_return_echoes_and_max_range_gives_inf() -> None:
     sc = _scenario()
     ring = UltrasonicRing(mount_radius=0.0)
@@ -218,6 +240,36 @@ def test_estimates_from_one_or_two_points_are_polygons() -> None:
         assert only.source_sensors == ("infrared",)
     est.prune(10.0)
     assert est.estimates() == []  # out of the time window
+
+
+def test_estimates_are_made_again_whenever_the_kept_returns_change() -> None:
+    """The estimates are kept between sweeps that change nothing, and follow every
+    change: new returns, returns out of the window, forgotten or now on the map."""
+
+    def hits_at(pts: list[list[float]]) -> Hits:
+        n = len(pts)
+        return Hits(
+            points=np.array(pts), ranges=np.full(n, 1.0), sigma=np.full(n, 0.005),
+            half_angle=np.zeros(n), origins=np.array(pts) - [1.0, 0.0],
+            directions=np.tile([1.0, 0.0], (n, 1)), sensor=("infrared",) * n,
+        )
+
+    est = ObjectEstimator(options=EstimatorOptions(margin_m=0.2))
+    est.add(hits_at([[5.0, 5.0]]), 0.0)
+    (first,) = est.estimates(0.1)
+    assert est.estimates(0.2)[0] is first  # nothing changed: the same estimate
+    assert first.geometry() is first.geometry()
+    est.add(hits_at([[5.3, 5.0]]), 0.5)  # more of it: it grows
+    (grown,) = est.estimates(0.5)
+    assert grown.points == 2 and grown.geometry().area > first.geometry().area
+    est.add(hits_at([[20.0, 5.0]]), 0.6)  # another object
+    assert len(est.estimates(0.6)) == 2
+    est.forget(Point(20.0, 5.0).buffer(0.01))
+    assert [e.points for e in est.estimates(0.6)] == [2]
+    est.set_known([Point(5.0, 5.0).buffer(0.01)])  # the first return is on the map now
+    assert [e.points for e in est.estimates(0.6)] == [1]
+    est.prune(100.0)
+    assert est.estimates() == []
 
 
 def test_returns_from_other_robots_are_not_objects() -> None:

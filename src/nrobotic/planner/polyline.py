@@ -19,9 +19,8 @@ Point2 = tuple[float, float]
 Coords = Sequence[Sequence[float]] | npt.NDArray[np.float64]
 
 
-def _points(coords: Coords) -> list[Point2]:
-    raw = coords.tolist() if isinstance(coords, np.ndarray) else coords
-    return [(float(p[0]), float(p[1])) for p in raw]
+def _points(coords: Coords) -> Sequence[Sequence[float]]:
+    return coords.tolist() if isinstance(coords, np.ndarray) else coords
 
 
 def arc_lengths(coords: Coords) -> list[float]:
@@ -29,7 +28,7 @@ def arc_lengths(coords: Coords) -> list[float]:
     return _arc(_points(coords))
 
 
-def _arc(pts: list[Point2]) -> list[float]:
+def _arc(pts: Sequence[Sequence[float]]) -> list[float]:
     s = [0.0]
     for (ax, ay), (bx, by) in pairwise(pts):
         s.append(s[-1] + math.hypot(bx - ax, by - ay))

@@ -655,7 +655,7 @@ class RobotAgent:
                                 lateral=lateral, viewer=self.position, refine=refine)
         self._track_movers(t)
         self._publish_movers(t)
-        self.estimator.add(hits, t, discs if discs else None)
+        self.estimator.add(hits, t, discs if discs else None, explained=by_map | by_robots)
         return [e.geometry() for e in self.estimator.estimates(t)]
 
     def _publish_scan(self, sweep: Sweep) -> None:
@@ -1210,14 +1210,15 @@ class RobotAgent:
         its goal lies in (a plan must start and end somewhere)."""
         if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
             return []
+        dashes = self.lanes.dash_array(self.opts.lane_dash_m, self.lane_gap_m())
         ends = [Point(self.robot.x, self.robot.y)]
         if self.mission is not None:
             ends.append(Point(*self.mission.goal))
         room = self.radius + self.opts.clearance + 0.3
-        return [
-            d for d in self.lanes.dashes(self.opts.lane_dash_m, self.lane_gap_m())
-            if not any(d.distance(e) < room for e in ends)
-        ]
+        keep = np.ones(len(dashes), dtype=bool)
+        for e in ends:
+            keep &= shapely.distance(dashes, e) >= room
+        return list(dashes[keep])
 
     def _keep_to_lane_crossings(self, t: float, discs: list[Disc]) -> None:
         """Remember where the moving objects whose motion is sure drive (their lanes);
@@ -1234,7 +1235,7 @@ class RobotAgent:
         if not lanes:
             return
         ahead = self.ahead(self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead())
-        if ahead is None or not any(ahead.intersects(d) for d in lanes):
+        if ahead is None or not shapely.intersects(ahead, np.asarray(lanes, dtype=object)).any():
             return
         self._last_lane_plan = t
         self.plan("the path runs along a moving object's lane", lanes_only=True,

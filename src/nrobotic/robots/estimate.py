@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -77,6 +78,10 @@ class ObjectEstimate:
     source_sensors: tuple[str, ...]
 
     def geometry(self) -> Polygon:
+        return self._geometry
+
+    @cached_property
+    def _geometry(self) -> Polygon:
         return Polygon(self.polygon)
 
 
@@ -109,6 +114,8 @@ class ObjectEstimator:
         self._radius = np.zeros(0)  # each point's uncertainty radius, metres
         self._time = np.zeros(0)
         self._sensor = np.zeros(0, dtype=object)
+        # the estimates of the kept returns as they are now (made again once they change)
+        self._estimates: list[ObjectEstimate] | None = None
         self.set_known(known)
 
     def set_known(self, known: BaseGeometry | Sequence[BaseGeometry] | None) -> None:
@@ -137,6 +144,9 @@ class ObjectEstimator:
         return len(self._points)
 
     def _keep(self, mask: npt.NDArray[np.bool_]) -> None:
+        if mask.all():
+            return
+        self._estimates = None
         self._points = self._points[mask]
         self._radius = self._radius[mask]
         self._time = self._time[mask]
@@ -175,18 +185,23 @@ class ObjectEstimator:
             by_discs = (dist <= tol[:, None]).any(axis=1)
         return out, by_discs
 
-    def add(self, hits: Hits, t_s: float, discs: npt.ArrayLike | None = None) -> int:
+    def add(
+        self, hits: Hits, t_s: float, discs: npt.ArrayLike | None = None,
+        explained: npt.NDArray[np.bool_] | None = None,
+    ) -> int:
         """Keep the returns of a sweep at time ``t_s`` (seconds) the known map lacks.
 
-        Returns how many were kept. ``discs`` are other robots to ignore.
+        Returns how many were kept. ``discs`` are other robots to ignore;
+        ``explained``, if given, is ``explained(hits, discs)`` already worked out.
         """
         self.prune(t_s)
         if len(hits) == 0:
             return 0
-        new = ~self.explained(hits, discs)
+        new = ~(self.explained(hits, discs) if explained is None else explained)
         if not new.any():
             return 0
         opts = self.options
+        self._estimates = None
         chord = 2.0 * hits.ranges[new] * np.sin(hits.half_angle[new] / 2.0)
         radius = np.maximum(opts.margin_m, np.hypot(opts.sigma_k * hits.sigma[new], chord))
         self._points = np.vstack([self._points, hits.points[new]])
@@ -247,6 +262,11 @@ class ObjectEstimator:
         """The objects seen in the window (pruned first when ``t_s`` is given)."""
         if t_s is not None:
             self.prune(t_s)
+        if self._estimates is None:
+            self._estimates = self._estimate()
+        return list(self._estimates)
+
+    def _estimate(self) -> list[ObjectEstimate]:
         groups = self.clusters()
         if not groups:
             return []

@@ -68,6 +68,22 @@ class Scene:
         object.__setattr__(self, "starts", np.ascontiguousarray(e[:, :2]))
         object.__setattr__(self, "deltas", np.ascontiguousarray(e[:, 2:] - e[:, :2]))
 
+    def near(self, x: float, y: float, reach: float) -> Scene:
+        """The part of this scene that can lie within ``reach`` of (x, y): the edges
+        whose bounding box and the discs whose extent meet the square round it (a ray
+        cast from within that reach no farther than it meets nothing else)."""
+        e, c = self.edges, self.circles
+        keep_e = (
+            (np.minimum(e[:, 0], e[:, 2]) <= x + reach)
+            & (np.maximum(e[:, 0], e[:, 2]) >= x - reach)
+            & (np.minimum(e[:, 1], e[:, 3]) <= y + reach)
+            & (np.maximum(e[:, 1], e[:, 3]) >= y - reach)
+        )
+        keep_c = (np.abs(c[:, 0] - x) - c[:, 2] <= reach) & (np.abs(c[:, 1] - y) - c[:, 2] <= reach)
+        if keep_e.all() and keep_c.all():
+            return self
+        return Scene(e[keep_e], c[keep_c])
+
     def with_discs(self, discs: npt.ArrayLike | None) -> Scene:
         """This scene plus more discs (other robots, ``(K, 3)``)."""
         extra = discs_array(discs)

@@ -41,6 +41,7 @@ class Lanes:
         # x, y, heading angle (undirected, in [0, pi)), half-width
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, float, float], list[Polygon]] | None = None
+        self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
 
     def __len__(self) -> int:
         return len(self._pts)
@@ -89,6 +90,13 @@ class Lanes:
                 out.extend(_polygons(shapely.union_all(cells)))
         self._cache = (key, out)
         return out
+
+    def dash_array(self, dash_m: float, gap_m: float) -> npt.NDArray[np.object_]:
+        """``dashes`` as an array, for shapely's vectorised predicates."""
+        dashes = self.dashes(dash_m, gap_m)
+        if self._array is None or self._array[0] is not dashes:
+            self._array = (dashes, np.asarray(dashes, dtype=object).reshape(-1))
+        return self._array[1]
 
     def along(self, line: LineString, dash_m: float, gap_m: float) -> float:
         """How far ``line`` runs inside the lanes' dashes, metres."""

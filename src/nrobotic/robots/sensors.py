@@ -241,9 +241,11 @@ class _RangeSensors:
         origins = np.array([x, y]) + self.mount_radius * _unit(central)
         rays = (central[:, None] + self.spread[None, :]).reshape(-1)
         n = len(self.spread)
-        true = cast_rays(np.repeat(origins, n, axis=0), _unit(rays), scene)
-        true = true.reshape(-1, n).min(axis=1)
         opts = self.options
+        # nothing farther than the range from the rim counts: cast against what is near
+        near = scene.near(x, y, opts.max_range + self.mount_radius + 1e-6)
+        true = cast_rays(np.repeat(origins, n, axis=0), _unit(rays), near)
+        true = true.reshape(-1, n).min(axis=1)
         ranges = true.copy()
         seen = true <= opts.max_range
         if rng is not None and opts.noise_frac > 0:
