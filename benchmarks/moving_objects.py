@@ -55,12 +55,12 @@ def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
-def in_process(path: str, seed: int) -> dict[str, Any]:
+def in_process(path: str, seed: int, late_escape_ticks: int = 1) -> dict[str, Any]:
     from nrobotic.planner.scenario import load_scenario
     from nrobotic.platform.simrun import FleetSim
 
     t0 = time.perf_counter()
-    sim = FleetSim(load_scenario(Path(path)), seed=seed)
+    sim = FleetSim(load_scenario(Path(path)), seed=seed, late_escape_ticks=late_escape_ticks)
     try:
         summary = sim.run(600)
     finally:
@@ -78,8 +78,15 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict
         summary = launch(path, load_scenario(path), LaunchOptions(
             time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=record,
             progress=False))
+    procs = summary.get("runtime", {}).get("processes", {})
+    robots_cpu = [p["cpu_percent"] for n, p in procs.items()
+                  if n.startswith("robot-") and p.get("cpu_percent") is not None]
     return {"run": k, "wall_s": round(time.perf_counter() - t0, 1),
-            "robots": _robots(summary)}
+            "robots": _robots(summary),
+            # the machine's load: CPU per process, percent of one core over the run
+            "robot_cpu_percent_mean": (round(sum(robots_cpu) / len(robots_cpu), 1)
+                                       if robots_cpu else None),
+            "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()}}
 
 
 def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -107,6 +114,10 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         if ratio:
             out["distance_over_optimum_median"] = round(ratio[len(ratio) // 2], 3)
             out["distance_over_optimum_max"] = round(ratio[-1], 3)
+    cpu = [run["robot_cpu_percent_mean"] for run in runs
+           if run.get("robot_cpu_percent_mean") is not None]
+    if cpu:
+        out["robot_cpu_percent_mean"] = round(sum(cpu) / len(cpu), 1)
     return out
 
 
@@ -125,6 +136,9 @@ def main() -> int:
     ap.add_argument("--record", action="store_true",
                     help="process runs record to MCAP, as a plain `nrobotic launch` does "
                     "(a recorder process on the same cores)")
+    ap.add_argument("--late-escape-ticks", type=int, default=1, metavar="K",
+                    help="in process, a busy machine: while a robot gets out of a moving "
+                    "object's way only every K-th of its control ticks runs")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
     args = ap.parse_args()
     results: dict[str, Any] = {
@@ -136,7 +150,8 @@ def main() -> int:
         path = _scenario_path(name)
         entry: dict[str, Any] = {"in_process": [], "processes": []}
         with ProcessPoolExecutor(max_workers=2) as pool:
-            futs = [pool.submit(in_process, str(path), s) for s in range(1, args.seeds + 1)]
+            futs = [pool.submit(in_process, str(path), s, args.late_escape_ticks)
+                    for s in range(1, args.seeds + 1)]
             for f in futs:
                 run = f.result()
                 entry["in_process"].append(run)

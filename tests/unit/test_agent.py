@@ -224,3 +224,65 @@ def test_a_plan_on_the_move_that_fails_is_made_again_once_stopped() -> None:
     assert r1["outcome"] == "succeeded", r1
     assert r1["min_obstacle_clearance"] >= 0, r1
     assert speeds_at_full_plans and max(speeds_at_full_plans) < 0.02
+
+
+def test_a_late_control_tick_moves_the_robot_further_only_while_it_escapes() -> None:
+    """Ticks 0.3 s of simulated time apart (a busy machine): each moves the robot 1.5
+    periods at most, and 4 while it gets out of a moving object's way."""
+    from nrobotic.config import ManualClock
+
+    class LateClock(ManualClock):
+        def sleep(self, sim_seconds: float) -> None:
+            self.advance(0.3)
+
+    sim = Sim(parse_scenario({
+        "name": "late", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "r", "start": [5, 10], "radius": 0.5}],
+    }))
+    try:
+        (agent,) = sim.agents
+        clock = LateClock(sim.clock.epoch_ns)
+        clock.t_ns = sim.clock.t_ns
+        agent.clock = clock
+        steps: list[tuple[bool, float]] = []
+
+        def tick(dt: float) -> None:
+            steps.append((agent.escaping, dt))
+            agent._escaping = len(steps) >= 3
+
+        agent.tick = tick  # type: ignore[method-assign]
+        agent.run(duration_s=1.7)
+        period = 1.0 / agent.opts.control_hz
+        late = steps[1:]  # the first tick comes on time
+        assert {e for e, _ in late} == {False, True}
+        for escaping, dt in late:
+            assert math.isclose(dt, (4.0 if escaping else 1.5) * period)
+    finally:
+        sim.close()
+
+
+def test_the_fleet_simulation_can_make_an_escaping_robots_ticks_late() -> None:
+    """``late_escape_ticks=3``: an escaping robot's tick runs every third step and moves
+    it as far as ``tick_dt`` allows for the time it waited; the others tick each step."""
+    scn = parse_scenario({
+        "name": "late", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "a", "start": [5, 10], "radius": 0.5},
+                   {"id": "b", "start": [20, 10], "radius": 0.5}],
+    })
+    sim = Sim(scn, late_escape_ticks=3)
+    try:
+        a, b = sim.agents
+        seen: dict[str, list[float]] = {"a": [], "b": []}
+        for agent in (a, b):
+            agent.tick = (lambda dt, i=agent.id: seen[i].append(dt))  # type: ignore[method-assign]
+        a._escaping = True
+        for _ in range(9):
+            sim.step()
+        assert seen["b"] == [DT] * 9
+        assert len(seen["a"]) == 3
+        # the first after the steps skipped since the fleet started, then every third
+        assert 0 < seen["a"][0] <= 3 * DT + 1e-9
+        assert all(math.isclose(dt, a.tick_dt(3 * DT)) for dt in seen["a"][1:])
+        assert a.tick_dt(3 * DT) == 3 * DT  # within the escape's four periods
+    finally:
+        sim.close()

@@ -22,8 +22,15 @@ DT = 0.05
 class FleetSim:
     """The scenario's fleet with its missions submitted; ``run`` steps it to the end."""
 
-    def __init__(self, scenario: Scenario, seed: int = 1) -> None:
+    def __init__(self, scenario: Scenario, seed: int = 1, late_escape_ticks: int = 1) -> None:
+        """``late_escape_ticks`` K > 1 stands for a busy machine: while a robot gets out of
+        a moving object's way, only every K-th control tick of it runs (each one late,
+        moving it as ``RobotAgent.tick_dt`` allows), as its process's ticks come late
+        under load."""
         self.scenario = scenario
+        self.late_escape_ticks = late_escape_ticks
+        self._steps = 0
+        self._waited: dict[str, float] = {}
         self.bus = MemoryBus()
         self.clock = ManualClock()
         self.keys = Keys()
@@ -52,8 +59,22 @@ class FleetSim:
 
     def step(self) -> None:
         self.clock.advance(DT)
+        self._steps += 1
         for a in self.agents:
-            a.tick(DT)
+            dt = self._due(a)
+            if dt is not None:
+                a.tick(dt)
+
+    def _due(self, a: RobotAgent) -> float | None:
+        """How far the agent's tick now moves it, or None if its tick is skipped."""
+        if self.late_escape_ticks <= 1:
+            return DT
+        waited = self._waited.get(a.id, 0.0) + DT
+        if a.escaping and self._steps % self.late_escape_ticks:
+            self._waited[a.id] = waited
+            return None
+        self._waited[a.id] = 0.0
+        return a.tick_dt(waited)
 
     def run(self, sim_s: float) -> dict[str, object]:
         """Step until every mission ended or ``sim_s`` simulated seconds; the summary."""

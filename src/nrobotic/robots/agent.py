@@ -1387,6 +1387,23 @@ class RobotAgent:
             self.event("blocked", "an object blocks the path", polygon=pts)
         self.event("obstacle_reported", "reported to the coordinator", polygon=pts)
 
+    @property
+    def escaping(self) -> bool:
+        """Getting out of a moving object's way."""
+        return self._escaping
+
+    def tick_dt(self, elapsed_s: float) -> float:
+        """How far a tick ``elapsed_s`` after the last one moves the robot, seconds.
+
+        A late tick (the machine busy, a plan) moves the robot one and a half periods
+        at most: it never covers ground its sensors and rules did not check (it falls
+        behind simulated time instead). While it gets out of a moving object's way,
+        four: the object does not fall behind, and the escape's motion was rolled out
+        and checked when it was chosen (with 1.5, robots whose ticks came late while
+        escaping were caught by the forklift; docs/benchmarks.md)."""
+        periods = 4.0 if self._escaping else 1.5
+        return min(max(elapsed_s, 0.0), periods / self.opts.control_hz)
+
     def run(self, duration_s: float | None = None) -> None:
         """The control loop at ``control_hz`` of simulated time, until ``stop()``."""
         period = 1.0 / self.opts.control_hz
@@ -1394,10 +1411,7 @@ class RobotAgent:
         end = None if duration_s is None else last + duration_s
         while not self.stop_flag.is_set():
             now = self.sim_s()
-            # a late tick (the machine busy, a plan) moves the robot one and a half
-            # periods at most: it never covers ground its sensors and rules did not
-            # check (it falls behind simulated time instead)
-            dt = min(max(now - last, 0.0), 1.5 * period)
+            dt = self.tick_dt(now - last)
             last = now
             self.tick(dt)
             if end is not None and now >= end:
