@@ -422,10 +422,6 @@ class RobotAgent:
     def my_priority(self) -> tuple[int, str]:
         return _priority_key(self.mission.priority if self.mission else -(10**9), self.id)
 
-    def remaining(self) -> LineString | None:
-        rest = self._rest()
-        return None if rest is None else LineString(rest)
-
     def _rest(self) -> list[tuple[float, float]] | None:
         """The path's vertices from the point nearest the robot to its end (asked for
         several times a tick)."""
