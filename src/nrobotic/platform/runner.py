@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import queue
 import signal
 import threading
 import time
@@ -14,12 +15,25 @@ from nrobotic.planner.scenario import Scenario
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM (installed in the main thread)."""
-    stop = threading.Event()
+    """An event set by SIGINT or SIGTERM (installed in the main thread).
 
-    def handler(signum: int, frame: object) -> None:
+    The handler does not set the event itself: a handler runs in the main thread
+    between any two bytecodes, also while that thread holds the event's own lock
+    inside ``Event.wait``, and ``Event.set`` would then wait on that lock forever.
+    The handler only puts the signal on a :class:`queue.SimpleQueue` (reentrant,
+    safe in a signal handler); a daemon thread takes it off and sets the event.
+    """
+    stop = threading.Event()
+    signals: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def setter() -> None:
+        signals.get()
         stop.set()
 
+    def handler(signum: int, frame: object) -> None:
+        signals.put(signum)
+
+    threading.Thread(target=setter, name="stop-on-signals", daemon=True).start()
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
