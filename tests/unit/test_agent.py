@@ -286,3 +286,33 @@ def test_the_fleet_simulation_can_make_an_escaping_robots_ticks_late() -> None:
         assert a.tick_dt(3 * DT) == 3 * DT  # within the escape's four periods
     finally:
         sim.close()
+
+
+def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
+    """More of an object already reported merges with it: ``sensed`` keeps its length,
+    and the world the escapes and the sensors' expectations are built on must
+    still be made again with the grown outline."""
+    from shapely.geometry import box
+
+    scn = parse_scenario({
+        "name": "grow", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "r", "start": [2, 10], "radius": 0.5, "max_speed": 3.0}],
+    })
+    sim = Sim(scn)
+    try:
+        agent = sim.agents[0]
+        # the reports do not reach the coordinator: its map, coming back with them,
+        # would make the world again anyway, a moment later in a real process
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(box(10.0, 9.0, 10.5, 11.0), stopped=False)
+        inner = np.array([[11.5, 10.0]])  # in the grown object only
+        assert agent._free_world().points_free(inner)[0]
+        before = agent._map_scene()
+        grown = agent._grow_sensed(box(10.0, 9.0, 12.5, 11.0))
+        assert grown is not None
+        agent._report(grown, stopped=False)
+        assert len(agent.sensed) == 1
+        assert not agent._free_world().points_free(inner)[0]
+        assert agent._map_scene() is not before
+    finally:
+        sim.close()

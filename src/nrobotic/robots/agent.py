@@ -213,6 +213,8 @@ class RobotAgent:
         self._map_geoms: BaseGeometry | None = None
         self.estimator = ObjectEstimator(self.map_geometry(), self.map_msg.bounds)
         self.sensed: list[Polygon] = []
+        #: bumped whenever ``sensed`` changes (a merge keeps its length)
+        self._sensed_version = 0
         self.others: dict[str, Other] = {}
         #: robots whose liveliness token went away (lost), until they announce themselves again
         self.gone: set[str] = set()
@@ -999,7 +1001,7 @@ class RobotAgent:
         return out
 
     def _map_scene(self) -> Scene:
-        key = (self.map_msg.version, len(self.sensed))
+        key = (self.map_msg.version, self._sensed_version)
         if self._scene_cache is None or self._scene_cache[0] != key:
             geoms = [Polygon(o.polygon, o.holes) for o in self.map_msg.obstacles]
             geoms += self.sensed
@@ -1244,7 +1246,7 @@ class RobotAgent:
                 self.state = "moving"
 
     def _free_world(self) -> World:
-        key = (self.map_msg.version, len(self.sensed))
+        key = (self.map_msg.version, self._sensed_version)
         if self._free_cache is None or self._free_cache[0] != key:
             self._free_cache = (key, world_from_map(self.map_msg, self.radius, self.sensed))
         return self._free_cache[1]
@@ -1363,11 +1365,13 @@ class RobotAgent:
                 merged = shapely.union_all([known, poly]).convex_hull
                 assert isinstance(merged, Polygon)
                 del self.sensed[k]
+                self._sensed_version += 1
                 return merged
         return None
 
     def _report(self, poly: Polygon, stopped: bool = True) -> None:
         self.sensed.append(poly)
+        self._sensed_version += 1
         self.estimator.forget(poly)
         self.estimator.set_known([self.map_geometry(), *self.sensed])
         pts = [(float(x), float(y)) for x, y in poly.exterior.coords[:-1]]
