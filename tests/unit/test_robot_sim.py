@@ -22,7 +22,9 @@ from nrobotic.robots.sensors import (
     Hits,
     InfraredArray,
     SensorSuite,
+    UltrasonicOptions,
     UltrasonicRing,
+    cast_cones,
     cast_rays,
 )
 
@@ -117,6 +119,42 @@ def test_cone_sees_an_object_off_axis_that_a_ray_misses() -> None:
     assert len(hits) == 1 and hits.half_angle[0] == pytest.approx(math.radians(15.0))
     # the point estimate is on the cone's axis; the object lies on its arc
     assert hits.points[0] == pytest.approx([10 + ring.ranges[0], 10.0])
+
+
+def test_a_cone_reads_the_nearest_point_anywhere_across_it() -> None:
+    """Random squares, rotated boxes and discs round random cones: the exact cone
+    reads what the densest fan of rays reads (and never more), also for a corner
+    that pokes between the rays of a seven-ray fan."""
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        polys = [shapely.affinity.rotate(
+            shapely.geometry.box(*(c := rng.uniform(-8, 8, 2)), *(c + rng.uniform(0.2, 4, 2))),
+            float(rng.uniform(0, 90)), origin="centroid") for _ in range(3)]
+        edges = np.vstack([polygon_edges(p) for p in polys])
+        circles = np.column_stack([rng.uniform(-8, 8, (2, 2)), rng.uniform(0.1, 2, 2)])
+        scene = Scene(edges, circles)
+        origins = rng.uniform(-2, 2, (5, 2))
+        ang = rng.uniform(-np.pi, np.pi, 5)
+        half = float(rng.uniform(0.05, 0.5))
+        got = cast_cones(origins, np.column_stack([np.cos(ang), np.sin(ang)]), half, scene)
+        offs = np.linspace(-half, half, 2001)
+        for k in range(5):
+            a = ang[k] + offs
+            dense = cast_rays(np.repeat(origins[k][None], len(a), axis=0),
+                              np.column_stack([np.cos(a), np.sin(a)]), scene).min()
+            if np.isfinite(dense):
+                assert got[k] <= dense + 1e-9
+                assert got[k] == pytest.approx(dense, abs=0.02)
+            else:
+                assert not np.isfinite(got[k])
+    # a corner 4 m off pointing at the sensor, between two rays of a seven-ray fan
+    # (5 degrees apart: at -2.5 and +2.5 degrees)
+    corner = Polygon([(4.0, 0.0), (5.0, 0.7), (6.0, 0.0), (5.0, -0.7)])
+    pose = (0.0, 0.0, math.radians(2.5))
+    scene = Scene(polygon_edges(corner), np.zeros((0, 3)))
+    fan = UltrasonicRing(UltrasonicOptions(exact_cone=False)).measure(pose, scene).ranges[0]
+    exact = UltrasonicRing().measure(pose, scene).ranges[0]
+    assert exact == pytest.approx(4.0, abs=1e-6) and fan > exact + 0.2
 
 
 def test_noise_is_seeded_and_scales_with_range() -> None:

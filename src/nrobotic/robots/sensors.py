@@ -25,6 +25,7 @@ Conventions (metres, radians, world frame unless said otherwise):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,71 @@ def cast_rays(origins: Array, directions: Array, scene: Scene) -> Array:
     return np.asarray(best, dtype=float)
 
 
+def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> Array:
+    """Distance from each cone's apex to the nearest point of an edge or circle
+    within the cone (``inf`` if none): an echo comes back from whatever the cone's
+    sound reaches first, anywhere across it.
+
+    ``origins`` and ``axes`` are ``(S, 2)``, the axes unit vectors; ``half_angle``
+    in radians. The nearest point of a segment within a cone is one of its ends,
+    where it crosses one of the cone's two edges, or the foot of the perpendicular
+    from the apex; of a disc, the point towards its centre, or where it meets an
+    edge of the cone. An apex inside a circle gives 0.
+    """
+    o = np.asarray(origins, dtype=float).reshape(-1, 2)
+    a = np.asarray(axes, dtype=float).reshape(-1, 2)
+    cos_h, sin_h = math.cos(half_angle), math.sin(half_angle)
+    # the cone's two edges, as unit directions (S, 2)
+    sides = [np.column_stack([cos_h * a[:, 0] - s * a[:, 1], s * a[:, 0] + cos_h * a[:, 1]])
+             for s in (sin_h, -sin_h)]
+    best = np.full(len(o), np.inf)
+
+    def within(vx: Array, vy: Array) -> Array:
+        """Points relative to the apex (S, N) inside the cone."""
+        along = vx * a[:, 0:1] + vy * a[:, 1:2]
+        return np.asarray(along >= np.hypot(vx, vy) * cos_h - 1e-12)
+
+    if len(scene.edges):
+        p0 = scene.starts[None, :, :] - o[:, None, :]  # (S, E, 2)
+        e = scene.deltas[None, :, :]
+        p1 = p0 + e
+        cand = []
+        for q in (p0, p1):
+            d = np.hypot(q[..., 0], q[..., 1])
+            cand.append(np.where(within(q[..., 0], q[..., 1]), d, np.inf))
+        ee = np.einsum("sek,sek->se", e, e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = -np.einsum("sek,sek->se", p0, e) / ee
+        foot = p0 + np.clip(np.nan_to_num(u), 0.0, 1.0)[..., None] * e
+        on = (u >= 0) & (u <= 1) & within(foot[..., 0], foot[..., 1])
+        cand.append(np.where(on, np.hypot(foot[..., 0], foot[..., 1]), np.inf))
+        for b in sides:
+            bx, by = b[:, 0:1], b[:, 1:2]
+            denom = bx * e[..., 1] - by * e[..., 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (p0[..., 0] * e[..., 1] - p0[..., 1] * e[..., 0]) / denom
+                w = (p0[..., 0] * by - p0[..., 1] * bx) / denom
+            hit = (t >= 0) & (w >= -_EDGE_EPS) & (w <= 1 + _EDGE_EPS)
+            cand.append(np.where(hit, t, np.inf))
+        best = np.min(np.stack([c.min(axis=1) for c in cand]), axis=0)
+    if len(scene.circles):
+        c = scene.circles
+        vx = c[None, :, 0] - o[:, 0:1]  # (S, C)
+        vy = c[None, :, 1] - o[:, 1:2]
+        dist = np.hypot(vx, vy)
+        rad = c[None, :, 2]
+        towards = np.where(within(vx, vy), np.maximum(dist - rad, 0.0), np.inf)
+        out = np.where(dist <= rad, 0.0, towards)
+        for b in sides:
+            proj = b[:, 0:1] * vx + b[:, 1:2] * vy
+            disc = proj**2 - (dist**2 - rad**2)
+            with np.errstate(invalid="ignore"):
+                near = proj - np.sqrt(disc)
+            out = np.minimum(out, np.where((disc >= 0) & (near >= 0), near, np.inf))
+        best = np.minimum(best, out.min(axis=1))
+    return np.asarray(best, dtype=float)
+
+
 class _SensorOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -107,7 +173,12 @@ class UltrasonicOptions(_SensorOptions):
     cone_deg: float = Field(
         default=30.0, ge=0, lt=180, description="full opening angle of each cone, degrees"
     )
-    rays_per_cone: int = Field(default=7, ge=1, description="rays sampling each cone")
+    exact_cone: bool = Field(
+        default=True, description="read the nearest point anywhere in the cone (false: the "
+        "nearest that one of rays_per_cone rays meets)",
+    )
+    rays_per_cone: int = Field(default=7, ge=1, description="rays sampling each cone when "
+                               "not exact_cone")
     min_range_m: float = Field(default=0.05, gt=0, description="nearest range read, metres")
     max_range_m: float = Field(default=5.0, gt=0, description="farthest range read, metres")
     noise_frac: float = Field(default=0.02, ge=0, description="noise sigma / range (1)")
@@ -192,6 +263,12 @@ class Hits:
     def __len__(self) -> int:
         return len(self.points)
 
+    def subset(self, keep: npt.NDArray[np.bool_]) -> Hits:
+        """The returns where ``keep`` is true."""
+        return Hits(self.points[keep], self.ranges[keep], self.sigma[keep],
+                    self.half_angle[keep], self.origins[keep], self.directions[keep],
+                    tuple(n for n, k in zip(self.sensor, keep, strict=True) if k))
+
     @staticmethod
     def concat(parts: list[Hits]) -> Hits:
         """All ``parts`` in order, as one :class:`Hits`."""
@@ -211,14 +288,17 @@ def _unit(angles: Array) -> Array:
 
 
 class _RangeSensors:
-    """Sensors at fixed bearings on the rim; each reads the nearest of its rays."""
+    """Sensors at fixed bearings on the rim; each reads the nearest of its rays, or
+    (``exact``) the nearest point anywhere in its cone."""
 
     name = ""
 
     def __init__(
-        self, options: _SensorOptions, bearings: Array, spread: Array, mount_radius: float
+        self, options: _SensorOptions, bearings: Array, spread: Array, mount_radius: float,
+        exact: bool = False,
     ) -> None:
         self.options = options
+        self.exact = exact
         #: Central bearing of each sensor from the heading, radians ``(S,)``.
         self.bearings = bearings
         #: Offsets of each sensor's rays from its central bearing, radians ``(n,)``.
@@ -244,8 +324,11 @@ class _RangeSensors:
         opts = self.options
         # nothing farther than the range from the rim counts: cast against what is near
         near = scene.near(x, y, opts.max_range + self.mount_radius + 1e-6)
-        true = cast_rays(np.repeat(origins, n, axis=0), _unit(rays), near)
-        true = true.reshape(-1, n).min(axis=1)
+        if self.exact and self.half_angle > 0:
+            true = cast_cones(origins, _unit(central), self.half_angle, near)
+        else:
+            true = cast_rays(np.repeat(origins, n, axis=0), _unit(rays), near)
+            true = true.reshape(-1, n).min(axis=1)
         ranges = true.copy()
         seen = true <= opts.max_range
         if rng is not None and opts.noise_frac > 0:
@@ -278,7 +361,9 @@ class UltrasonicRing(_RangeSensors):
         half = np.radians(opts.cone_deg) / 2.0
         n = opts.rays_per_cone
         spread = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
-        super().__init__(opts, bearings, spread, mount_radius)
+        if opts.exact_cone:
+            spread = np.array([-half, half])
+        super().__init__(opts, bearings, spread, mount_radius, exact=opts.exact_cone)
 
 
 class InfraredArray(_RangeSensors):
