@@ -446,3 +446,77 @@ def test_a_track_of_an_object_driving_past_does_not_veer_towards_the_robot() -> 
 
     assert track(fit=True) < 1.0
     assert track(fit=False) > 2.0
+
+
+def _motion_flags(poses, discs_at, polys, keep):  # type: ignore[no-untyped-def]
+    """Per sweep (10 Hz, noisy sensors): returns flagged moving, returns kept."""
+    from nrobotic.robots.groundtruth import Scene, polygon_edges
+    from nrobotic.robots.movers import Cones, FreeSpace
+    from nrobotic.robots.sensors import InfraredOptions, SensorSuite, UltrasonicOptions
+
+    suite = SensorSuite(UltrasonicOptions(range_scale=3.2), InfraredOptions(range_scale=3.2),
+                        mount_radius=0.8, seed=1)
+    edges = np.vstack([polygon_edges(p) for p in polys])
+    free = FreeSpace()
+    out = []
+    for k, pose in enumerate(poses):
+        t = k * 0.1
+        sweep = suite.sweep(pose, Scene(edges, np.array(discs_at(t), dtype=float).reshape(-1, 3)))
+        hits = sweep.hits()
+        hits = hits.subset(keep(hits.points, t))
+        cones = Cones.from_sweep(sweep)
+        moving = free.moving(hits, cones, t)
+        free.add(t, cones, hits)
+        out.append((int(moving.sum()), len(hits)))
+    return out
+
+
+def test_a_static_object_driven_past_or_at_shows_almost_no_motion() -> None:
+    """A pallet nobody mapped, driven past at 3 and 5 m/s and driven at: its returns
+    slide over its faces and across the wide cones, new ones every sweep; none of
+    its faces ever lay in space a sweep saw free, so few returns show motion (a
+    group of returns counts as moving from 30 % of them)."""
+    from shapely.geometry import box
+
+    hall, pallet = box(0, 0, 120, 72), box(29, 18, 33, 22)
+
+    def near(pts: np.ndarray, t: float) -> np.ndarray:
+        return np.array([pallet.distance(Point(*p)) < 1.5 for p in pts], dtype=bool)
+
+    runs = [
+        [(10 + 3.0 * k * 0.1, 14.7, 0.0) for k in range(100)],
+        [(10 + 5.0 * k * 0.1, 15.7, 0.0) for k in range(60)],
+        [(5 + 4.0 * k * 0.1, 20.0, 0.0) for k in range(55)],
+    ]
+    for poses in runs:
+        flags = _motion_flags(poses, lambda t: [], [pallet, hall], near)
+        moving, seen = sum(m for m, _ in flags), sum(n for _, n in flags)
+        assert seen > 50
+        assert moving <= 0.03 * seen
+
+
+def test_an_object_coming_head_on_or_driving_away_shows_motion() -> None:
+    """A forklift-sized disc at 3 m/s: coming at a standing robot, its returns lie
+    where earlier sweeps saw nothing; driving away in front of a robot following it,
+    the places it was seen are free now. Either way its returns show motion within
+    half a second of it being seen."""
+    from shapely.geometry import box
+
+    hall = box(0, 0, 120, 72)
+
+    def run(poses: list[tuple[float, float, float]], x0: float, v: float):  # type: ignore[no-untyped-def]
+        def at(t: float) -> list[list[float]]:
+            return [[x0 + v * t, 36.0, 2.0]]
+
+        def near(pts: np.ndarray, t: float) -> np.ndarray:
+            return np.hypot(pts[:, 0] - (x0 + v * t), pts[:, 1] - 36.0) < 3.0
+
+        return _motion_flags(poses, at, [hall], near)
+
+    coming = run([(10.0, 36.0, 0.0)] * 60, 40.0, -3.0)
+    leaving = run([(10.0 + 2.0 * k * 0.1, 36.0, 0.0) for k in range(60)], 15.0, 3.0)
+    for flags in (coming, leaving):
+        seen = [k for k, (_, n) in enumerate(flags) if n]
+        assert seen
+        later = [flags[k] for k in seen if k >= seen[0] + 5]
+        assert later and all(m >= 0.5 * n for m, n in later)

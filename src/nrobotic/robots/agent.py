@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -70,6 +71,7 @@ from nrobotic.robots.movers import (
     Cones,
     Disc,
     Escape,
+    FreeSpace,
     MoverTracks,
     Sighting,
     Track,
@@ -211,6 +213,7 @@ class RobotAgent:
         )
         self.map_msg: MapMsg = GlobalMap.from_scenario(scenario).message(self.clock.now_ns())
         self._map_geoms: BaseGeometry | None = None
+        self._known_geom: BaseGeometry | None = None
         self.estimator = ObjectEstimator(self.map_geometry(), self.map_msg.bounds)
         self.sensed: list[Polygon] = []
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
@@ -243,6 +246,9 @@ class RobotAgent:
         self._last_hits = np.zeros((0, 2))
         self.movers: list[Sighting] = []
         self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
+        self.free_space = FreeSpace()
+        #: (t, x, y) of the sweeps of the last second
+        self._recent_xy: deque[tuple[float, float, float]] = deque()
         #: the moving objects other robots track, their latest message by robot id
         self.shared: dict[str, MoversMsg] = {}
         self._movers_published = False
@@ -298,6 +304,7 @@ class RobotAgent:
             if msg.version > self.map_msg.version:
                 self.map_msg = msg
                 self._map_geoms = None
+                self._known_geom = None
                 self._map_changed = True
 
     def _from_other(self, model: type[_Sent], payload: bytes) -> _Sent | None:
@@ -405,6 +412,15 @@ class RobotAgent:
 
     def sim_s(self) -> float:
         return (self.clock.now_ns() - self.t0_ns) / 1e9
+
+    def _known_geometry(self) -> BaseGeometry:
+        """The map's obstacles and what this robot reported, prepared for point tests."""
+        geom = self._known_geom  # the map's callback may reset it meanwhile
+        if geom is None:
+            geom = shapely.union_all([self.map_geometry(), *self.sensed])
+            shapely.prepare(geom)
+            self._known_geom = geom
+        return geom
 
     def map_geometry(self) -> BaseGeometry:
         if self._map_geoms is None:
@@ -628,7 +644,28 @@ class RobotAgent:
         new |= self._nearer_than_map(sweep, pose, discs)
         fresh = hits.points[new]
         lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
-        steady = self.estimator.persistent(fresh, t, min_age_s=0.8, radius_m=0.3)
+        cones = Cones.from_sweep(sweep)
+        # a sign of motion: the object behind a return came into space an earlier sweep
+        # saw free (a static one's face never lay there, however its returns shift)
+        # (or an object seen there before has left it)
+        known = self._known_geometry()
+        fresh_hits = hits.subset(new)
+        moving = self.free_space.moving(
+            fresh_hits, cones, t,
+            lambda q: ~np.asarray(shapely.contains_xy(known, q[:, 0], q[:, 1]), dtype=bool),
+        )
+        self.free_space.add(t, cones, fresh_hits)
+        # seen from where the robot has stood for a while, a static object's returns pile
+        # up where they were: a return with no old one near it moves (an object crossing
+        # a wide cone's face shows no free-space sign until it enters the next cone)
+        self._recent_xy.append((t, self.robot.x, self.robot.y))
+        while self._recent_xy and self._recent_xy[0][0] < t - 1.0:
+            self._recent_xy.popleft()
+        if self._recent_xy[0][0] <= t - 0.8 and all(
+            math.hypot(x - self.robot.x, y - self.robot.y) < 0.1 for _, x, y in self._recent_xy
+        ):
+            moving |= ~self.estimator.persistent(fresh, t, min_age_s=0.8, radius_m=0.3)
+        steady = ~moving
         self.fresh = fresh
         self.fresh_steady = steady
         # what escapes keep off: returns the static map does not explain (an object not
@@ -642,12 +679,9 @@ class RobotAgent:
         # sensors' table is built only for a sweep with a group to fit
         hit_cone = Cones.of_hits(sweep)[new]
         viewer = self.position
-        cones: list[Cones] = []
 
         def refine(mask: npt.NDArray[np.bool_], c: Array) -> tuple[Array, Array, float] | None:
-            if not cones:
-                cones.append(Cones.from_sweep(sweep))
-            return fit_disc(cones[0], np.unique(hit_cone[mask]), c, viewer)
+            return fit_disc(cones, np.unique(hit_cone[mask]), c, viewer)
 
         self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
                                 lateral=lateral, viewer=self.position, refine=refine)
@@ -1366,12 +1400,14 @@ class RobotAgent:
                 assert isinstance(merged, Polygon)
                 del self.sensed[k]
                 self._sensed_version += 1
+                self._known_geom = None
                 return merged
         return None
 
     def _report(self, poly: Polygon, stopped: bool = True) -> None:
         self.sensed.append(poly)
         self._sensed_version += 1
+        self._known_geom = None
         self.estimator.forget(poly)
         self.estimator.set_known([self.map_geometry(), *self.sensed])
         pts = [(float(x), float(y)) for x, y in poly.exterior.coords[:-1]]

@@ -29,13 +29,14 @@ track: the gap counts it turned by its uncertainty to either side too
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from nrobotic.robots.sensors import Sweep
+from nrobotic.robots.sensors import Hits, Sweep
 
 Array = npt.NDArray[np.float64]
 
@@ -567,3 +568,111 @@ def fit_disc(
     e = centres - c
     cov = (e * w[:, None]).T @ e + np.eye(2) * step_m**2 / 12.0
     return c, cov, float(w @ rad)
+
+
+#: points across a sonar's cone where the object behind a return may lie
+ARC_SAMPLES = 7
+
+
+def _arcs(hits: Hits) -> Array:
+    """``(K, ARC_SAMPLES, 2)``: where on each return's arc (its range, across its cone)
+    the object behind it may lie."""
+    frac = np.linspace(-1.0, 1.0, ARC_SAMPLES)
+    base = np.arctan2(hits.directions[:, 1], hits.directions[:, 0])
+    ang = base[:, None] + hits.half_angle[:, None] * frac[None, :]
+    return np.stack([hits.origins[:, None, 0] + hits.ranges[:, None] * np.cos(ang),
+                     hits.origins[:, None, 1] + hits.ranges[:, None] * np.sin(ang)], axis=-1)
+
+
+@dataclass
+class FreeSpace:
+    """Where the last sweeps saw nothing, and what they saw.
+
+    A sensor's free space is its cone (a narrow beam's line, ``beam_width_m`` either
+    side) from its mount out to what it read, less ``sigmas`` standard deviations of its
+    noise and ``margin_m``; out to its range where it read nothing. The object
+    behind a return lies somewhere on the return's arc (its range, across its
+    cone). Motion shows two ways (:meth:`moving`): the object came into space an
+    earlier sweep saw free (every place on its arc lay there), or an object seen
+    near it earlier has left (every place on that earlier arc is free now). A
+    static object's surface never lies in free space, however the robot drives
+    round it and however its returns shift across a wide cone's face. What a sweep
+    saw counts once it is ``min_age_s`` old; it is kept ``memory_s``."""
+
+    memory_s: float = 1.0
+    min_age_s: float = 0.15
+    margin_m: float = 0.3
+    sigmas: float = 3.0
+    beam_width_m: float = 0.02
+    #: how near a return an earlier one that has left shows it moves, metres
+    left_near_m: float = 2.0
+    _sweeps: deque[tuple[float, Cones, Array]] = field(default_factory=deque)
+
+    def add(self, t: float, cones: Cones, hits: Hits | None = None) -> None:
+        """A sweep's cones, and the returns of it to watch (``hits``)."""
+        arcs = _arcs(hits) if hits is not None and len(hits) else np.zeros((0, ARC_SAMPLES, 2))
+        self._sweeps.append((t, cones, arcs))
+        while self._sweeps and self._sweeps[0][0] < t - self.memory_s:
+            self._sweeps.popleft()
+
+    def _free(self, points: Array, cones: list[Cones]) -> npt.NDArray[np.bool_]:
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if not cones or len(pts) == 0:
+            return np.zeros(len(pts), dtype=bool)
+        origins = np.vstack([c.origins for c in cones])
+        axes = np.vstack([c.axes for c in cones])
+        tan_h = np.tan(np.concatenate([c.half_angle for c in cones]))
+        read = np.concatenate([np.where(np.isfinite(c.ranges), c.ranges, c.max_range)
+                               for c in cones])
+        sigma = np.concatenate([c.sigma for c in cones])
+        free_to = read - self.sigmas * sigma - self.margin_m
+        v = pts[:, None, :] - origins[None, :, :]  # (N, S, 2)
+        along = v[:, :, 0] * axes[None, :, 0] + v[:, :, 1] * axes[None, :, 1]
+        perp = np.abs(v[:, :, 0] * axes[None, :, 1] - v[:, :, 1] * axes[None, :, 0])
+        width = np.where(tan_h > 0, along * tan_h[None, :], self.beam_width_m)
+        inside = (along > 0) & (perp <= width + 1e-6)
+        inside &= np.hypot(v[:, :, 0], v[:, :, 1]) < free_to[None, :]
+        return np.asarray(inside.any(axis=1), dtype=bool)
+
+    def covers(self, points: Array, t: float) -> npt.NDArray[np.bool_]:
+        """Which ``points`` ``(N, 2)`` lay in the free space of a sweep at least
+        ``min_age_s`` before ``t``."""
+        return self._free(points, [c for ts, c, _ in self._sweeps if ts <= t - self.min_age_s])
+
+    @staticmethod
+    def _whole_arc(
+        free: npt.NDArray[np.bool_], can: npt.NDArray[np.bool_]
+    ) -> npt.NDArray[np.bool_]:
+        """Per arc ``(K, A)``: every place where an object can be is free, and one can."""
+        return np.asarray((free | ~can).all(axis=1) & can.any(axis=1), dtype=bool)
+
+    def moving(
+        self, hits: Hits, cones: Cones, t: float,
+        possible: Callable[[Array], npt.NDArray[np.bool_]] | None = None,
+    ) -> npt.NDArray[np.bool_]:
+        """For each return of ``hits`` (of the sweep ``cones`` at ``t``): does it show
+        motion? Places where no object can be (``possible`` false, such as within
+        the known obstacles) are left out of every arc."""
+        k = len(hits.ranges)
+        if k == 0 or not self._sweeps:
+            return np.zeros(k, dtype=bool)
+
+        def can(pts: Array) -> npt.NDArray[np.bool_]:
+            flat = pts.reshape(-1, 2)
+            ok = np.ones(len(flat), dtype=bool) if possible is None else possible(flat)
+            return np.asarray(ok, dtype=bool).reshape(pts.shape[:-1])
+
+        arcs = _arcs(hits)
+        entered = self._whole_arc(self.covers(arcs.reshape(-1, 2), t).reshape(k, -1), can(arcs))
+        old = [a for ts, _, a in self._sweeps if ts <= t - self.min_age_s and len(a)]
+        if old:
+            before = np.concatenate(old)
+            gone = self._whole_arc(
+                self._free(before.reshape(-1, 2), [cones]).reshape(len(before), -1),
+                can(before))
+            if gone.any():
+                left = before[gone, ARC_SAMPLES // 2]
+                d = np.hypot(hits.points[:, None, 0] - left[None, :, 0],
+                             hits.points[:, None, 1] - left[None, :, 1]).min(axis=1)
+                entered |= d <= self.left_near_m
+        return entered
