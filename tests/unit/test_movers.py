@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Point, Polygon
 
 from nrobotic.bus import MemoryBus
@@ -59,6 +60,41 @@ def test_escape_leaves_the_line_of_a_head_on_object() -> None:
     out = escape(p, v, path, disc, free, 0.8, 5.0, 2.0, 1.0)
     assert out.kind == "aside" and out.gap > 0
     assert abs(out.command[1]) > abs(out.command[0])  # sideways, not on along the line
+
+
+def test_an_escape_that_cannot_keep_clear_puts_the_contact_off_the_longest() -> None:
+    """In an aisle too narrow to let a big object by, with that object coming head-on
+    (its disc as large as an uncertain track makes it), every way out touches it
+    within the horizon. The least bad is to flee back along the aisle, which puts the
+    contact off longest, not to brake or drive on towards the object (whose smallest
+    gap can look no worse, every candidate being caught)."""
+    p, v = np.array([0.0, 0.0]), np.array([-3.0, 0.0])
+    path = np.array([[0.0, 0.0], [-40.0, 0.0]])
+    disc = [Disc(-14.0, 0.0, 3.0, 0.0, 4.0, grow=0.15)]
+    aisle = Polygon([(-60, -1.2), (60, -1.2), (60, 1.2), (-60, 1.2)])
+
+    def free(pts: np.ndarray) -> np.ndarray:
+        return np.asarray(shapely.contains_xy(aisle, pts[:, 0], pts[:, 1]), dtype=bool)
+
+    out = escape(p, v, path, disc, free, 0.8, 5.0, 2.0, 1.0, horizon_s=6.0)
+    assert out.gap < 0  # nothing keeps clear
+    assert out.kind == "aside" and out.target is not None and out.target[0] > 4.0
+    assert out.command[0] > 0  # back the way it came
+
+
+def test_gaps_and_first_contact_of_trajectories_against_a_disc() -> None:
+    """A disc of radius 2 coming at 3 m/s at a robot (radius 0.8) 12 m off: standing,
+    the robot is touched when the gap of 9.2 m has closed, after 3.1 s (the first
+    0.1 s step at or after it); fleeing at the disc's speed it never is."""
+    from nrobotic.robots.movers import gaps_and_contact
+
+    t = 0.1 * np.arange(1, 61)
+    stand = np.zeros((60, 2))
+    flee = np.column_stack([3.0 * t, np.zeros(60)])
+    gaps, contact = gaps_and_contact(np.stack([stand, flee]), [Disc(-12.0, 0.0, 3.0, 0.0, 2.0)],
+                                     0.8, 0.1)
+    assert contact[0] == pytest.approx(3.1) and gaps[0] == pytest.approx(-2.8)  # through it
+    assert np.isinf(contact[1]) and gaps[1] == pytest.approx(9.2)
 
 
 def test_escape_stays_in_free_space() -> None:

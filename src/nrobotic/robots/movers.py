@@ -290,8 +290,17 @@ def min_gap(
 ) -> Array:
     """Smallest predicted gap (metres) of each trajectory ``(C, T, 2)`` to every disc,
     a gap ``t`` seconds ahead counted ``discount · t`` metres more."""
+    return gaps_and_contact(traj, discs, own_radius, dt, discount)[0]
+
+
+def gaps_and_contact(
+    traj: Array, discs: list[Disc], own_radius: float, dt: float, discount: float = 0.0
+) -> tuple[Array, Array]:
+    """As :func:`min_gap`, and for each trajectory the time (seconds) of its first
+    predicted contact with a disc (``inf`` if none within the trajectory)."""
     c, steps, _ = traj.shape
     best = np.full(c, np.inf)
+    first = np.full(c, steps)
     t = dt * np.arange(1, steps + 1)
     for d in discs:
         rad = d.radius + d.grow * np.minimum(t, d.grow_s)
@@ -300,7 +309,10 @@ def min_gap(
             cy = d.y + vy * t
             gap = np.hypot(traj[:, :, 0] - cx, traj[:, :, 1] - cy) - rad - own_radius
             best = np.minimum(best, (gap + discount * t).min(axis=1))
-    return best
+            touch = gap < 0
+            first = np.minimum(first, np.where(touch.any(axis=1), touch.argmax(axis=1), steps))
+    contact = np.where(first < steps, dt * (first + 1), np.inf)
+    return best, contact
 
 
 def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
@@ -379,10 +391,11 @@ def escape(
         kinds.append("path")
     assert callable(free)
     ok = np.asarray(free(traj.reshape(-1, 2)), dtype=bool).reshape(len(traj), steps).all(axis=1)
-    gaps = min_gap(traj, discs, own_radius, dt, discount)
+    gaps, contact = gaps_and_contact(traj, discs, own_radius, dt, discount)
     if robots:
-        r_gaps = min_gap(traj, robots, own_radius, dt, discount)
+        r_gaps, r_contact = gaps_and_contact(traj, robots, own_radius, dt, discount)
         gaps = np.minimum(gaps, r_gaps)
+        contact = np.minimum(contact, r_contact)
         clear = r_gaps >= robot_gap
         if (clear & ok).any():
             ok = ok & clear
@@ -402,8 +415,14 @@ def escape(
     cos = (disp @ ref) / dn
     cos = np.where(np.linalg.norm(disp, axis=1) < 0.3, 0.0, cos)
     score = np.minimum(gaps, margin) + 0.05 * cos
+    # a candidate predicted to touch ranks below every one that does not, and the
+    # later its first contact the better (there is time to see the object better);
+    # then the shallower the contact (a metre of it counts as 0.05 s)
+    touching = gaps < 0
+    score = np.where(touching, -100.0 + np.minimum(contact, horizon_s)
+                     + 0.05 * np.maximum(gaps, -10.0), score)
     if keep is not None:
-        score[len(tg) - 1] += keep_bonus
+        score[len(tg) - 1] += keep_bonus * (0.2 if touching[len(tg) - 1] else 1.0)
     score = np.where(ok, score, -np.inf)
     if not np.isfinite(score).any():
         return Escape(np.zeros(2), float(gaps[0]), "none")
