@@ -366,6 +366,9 @@ def escape(
     beats any that does not; among those, the largest gap to ``discs`` wins. A gap
     predicted ``t`` seconds ahead counts ``discount · t`` metres more: a contact in
     half a second is worse than one in four, which there is time to see better.
+    When every candidate is predicted to touch a disc, the one whose first contact
+    comes latest wins, then the shallowest (:func:`gaps_and_contact`; ``keep_bonus``
+    then counts as seconds of contact put off).
     ``keep`` is the target chosen last time: it gets ``keep_bonus`` so that the
     robot sticks to one way out rather than dithering between two. ``prefer_end``
     (a callable taking ``(n, 2)`` points, returning which are good places to end up,
@@ -422,7 +425,7 @@ def escape(
     score = np.where(touching, -100.0 + np.minimum(contact, horizon_s)
                      + 0.05 * np.maximum(gaps, -10.0), score)
     if keep is not None:
-        score[len(tg) - 1] += keep_bonus * (0.2 if touching[len(tg) - 1] else 1.0)
+        score[len(tg) - 1] += keep_bonus
     score = np.where(ok, score, -np.inf)
     if not np.isfinite(score).any():
         return Escape(np.zeros(2), float(gaps[0]), "none")
