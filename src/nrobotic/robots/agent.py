@@ -646,8 +646,8 @@ class RobotAgent:
         lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
         cones = Cones.from_sweep(sweep)
         # a sign of motion: the object behind a return came into space an earlier sweep
-        # saw free (a static one's face never lay there, however its returns shift)
-        # (or an object seen there before has left it)
+        # saw free, or one seen near it before has left (a static object's face never
+        # lies in free space, however its returns shift)
         known = self._known_geometry()
         fresh_hits = hits.subset(new)
         moving = self.free_space.moving(
@@ -675,8 +675,7 @@ class RobotAgent:
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
-        # each group's disc is fitted to every sensor's reading (robots/movers.py); the
-        # sensors' table is built only for a sweep with a group to fit
+        # each group's disc is fitted to every sensor's reading (robots/movers.py)
         hit_cone = Cones.of_hits(sweep)[new]
         viewer = self.position
 
