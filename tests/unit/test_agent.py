@@ -316,3 +316,38 @@ def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
         assert agent._map_scene() is not before
     finally:
         sim.close()
+
+
+def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> None:
+    """A robot gets out of the way of an object coming at it from the east. West of it
+    lies an object its sensors show but that is not on the map yet (a pallet nobody
+    reported): a sweep's returns are sparse on its face, so the way west looks open
+    between them; the object's estimate closes it, and the robot goes aside instead."""
+    from shapely.geometry import box
+
+    from nrobotic.robots.movers import Disc
+
+    scn = parse_scenario({
+        "name": "flee", "bounds": [0, 0, 40, 30],
+        "robots": [{"id": "r", "start": [12, 15], "radius": 0.5, "max_speed": 3.0}],
+    })
+    sim = Sim(scn)
+    try:
+        agent = sim.agents[0]
+        pallet = box(2.0, 11.0, 11.0, 19.0)
+        # too big and too near to get out of its way aside: only fleeing west keeps clear
+        coming = [Disc(18.0, 15.0, -3.0, 0.0, 3.0)]
+        agent._objects = []
+        assert agent.mover_keep_out(discs=coming) is not None
+        west = agent.last_escape
+        assert west is not None and west.target is not None
+        # with nothing shown: away west, ending where the pallet is
+        assert west.target[0] < 11.0 and pallet.distance(Point(*west.target)) < agent.radius
+        agent._escape_target = None
+        agent._objects = [pallet]
+        agent.mover_keep_out(discs=coming)
+        out = agent.last_escape
+        assert out is not None and out.kind != "none" and out.target is not None
+        assert pallet.distance(Point(*out.target)) >= agent.radius - 1e-9
+    finally:
+        sim.close()

@@ -1336,6 +1336,13 @@ class RobotAgent:
                 hits = hits[np.hypot(hits[:, 0] - d.x, hits[:, 1] - d.y) > d.radius]
         seen = cKDTree(hits) if len(hits) else None
         touch = self.radius + 0.05
+        # the objects the sensors show off the map (not the moving ones: their discs
+        # count them): a sweep's returns are sparse on a face, the estimate covers it
+        objects = [g for g in self._objects
+                   if not any(g.distance(Point(d.x, d.y)) <= d.radius for d in discs)]
+        shown = shapely.union_all(objects).buffer(self.radius) if objects else None
+        if shown is not None:
+            shapely.prepare(shown)
         # tracks that stand still are objects to drive round, not to dodge (one the
         # robot already stands within is left to the other checks)
         t = self.sim_s()
@@ -1354,11 +1361,14 @@ class RobotAgent:
             return ok
 
         def free(q: Array) -> npt.NDArray[np.bool_]:
-            """As ``on_map``, and clear of what the latest sweep saw off the map."""
+            """As ``on_map``, and clear of what the latest sweep saw off the map and of
+            the objects estimated there."""
             ok = on_map(q)
             if seen is not None:
                 d, _ = seen.query(q, k=1, distance_upper_bound=touch)
                 ok &= ~np.isfinite(d)
+            if shown is not None:
+                ok &= ~np.asarray(shapely.contains_xy(shown, q[:, 0], q[:, 1]), dtype=bool)
             return ok
 
         ways = self.mover_ways(discs, standing_in=True)
