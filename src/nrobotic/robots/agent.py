@@ -1340,9 +1340,7 @@ class RobotAgent:
         # count them): a sweep's returns are sparse on a face, the estimate covers it
         objects = [g for g in self._objects
                    if not any(g.distance(Point(d.x, d.y)) <= d.radius for d in discs)]
-        shown = shapely.union_all(objects).buffer(self.radius) if objects else None
-        if shown is not None:
-            shapely.prepare(shown)
+        shown = self._shown_objects(objects)
         # tracks that stand still are objects to drive round, not to dodge (one the
         # robot already stands within is left to the other checks)
         t = self.sim_s()
@@ -1400,6 +1398,19 @@ class RobotAgent:
         return out
 
     _trigger_ns: int | None = None
+    _shown: tuple[tuple[Polygon, ...], BaseGeometry | None] = ((), None)
+
+    def _shown_objects(self, objects: list[Polygon]) -> BaseGeometry | None:
+        """``objects`` grown by the robot's radius, prepared; kept while they are the
+        same (the estimator keeps its polygons between sweeps, the escape runs every tick)."""
+        key = tuple(objects)  # held, so that the same objects are the same ones
+        old = self._shown[0]
+        if len(key) != len(old) or any(a is not b for a, b in zip(key, old, strict=True)):
+            shown = shapely.union_all(objects).buffer(self.radius) if objects else None
+            if shown is not None:
+                shapely.prepare(shown)
+            self._shown = (key, shown)
+        return self._shown[1]
 
     def _grow_sensed(self, poly: Polygon) -> Polygon | None:
         """When ``poly`` touches an object this robot already reported, the two merged."""
