@@ -78,6 +78,8 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict
         summary = launch(path, load_scenario(path), LaunchOptions(
             time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=record,
             progress=False))
+        if summary.get("interrupted"):  # stopped by a signal: so is the benchmark
+            raise SystemExit("the launch was interrupted: benchmark stopped")
     procs = summary.get("runtime", {}).get("processes", {})
     robots_cpu = [p["cpu_percent"] for n, p in procs.items()
                   if n.startswith("robot-") and p.get("cpu_percent") is not None]

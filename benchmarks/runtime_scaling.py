@@ -66,6 +66,8 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         time_scale=scale, timeout_s=600.0, run_dir=work / "runs", progress=False,
         summary=work / f"ring{n}-summary.json",
     ))
+    if summary.get("interrupted"):  # stopped by a signal: so is the benchmark
+        raise SystemExit("the launch was interrupted: benchmark stopped")
     wall = time.monotonic() - t0
     events = [e for evs in decode_run(read_recording(Path(summary["recording"]))).data
               .events.values() for e in evs]
