@@ -22,6 +22,7 @@ from nrobotic.robots.movers import (
     min_gap,
     nominal_gap,
     return_covariances,
+    rollout_path,
     rollout_targets,
 )
 
@@ -51,7 +52,7 @@ def test_escape_leaves_the_line_of_a_head_on_object() -> None:
     p, v = np.array([0.0, 0.0]), np.array([3.0, 0.0])
     path = np.array([[0.0, 0.0], [40.0, 0.0]])
     disc = [Disc(12.0, 0.0, -3.0, 0.0, 2.0)]
-    assert nominal_gap(p, 3.0, path, disc, 0.8, 5.0, 2.0, 3.0) < 0  # going on would hit it
+    assert nominal_gap(p, v, path, disc, 0.8, 5.0, 2.0, 3.0) < 0  # going on would hit it
     room = Polygon([(-20, -20), (40, -20), (40, 20), (-20, 20)])
 
     def free(pts: np.ndarray) -> np.ndarray:
@@ -556,3 +557,27 @@ def test_an_object_coming_head_on_or_driving_away_shows_motion() -> None:
         assert seen
         later = [flags[k] for k in seen if k >= seen[0] + 5]
         assert later and all(m >= 0.5 * n for m, n in later)
+
+
+def test_keeping_to_a_path_that_turns_back_first_brakes_the_robot_the_other_way() -> None:
+    """The robot drives south at 3 m/s; its new path leads north. Going on along it, the
+    robot first brakes 2.25 m further south, into the way of a disc crossing there:
+    the gap says so (a rollout that set off north at once would keep 0.7 m)."""
+    p, v = np.array([0.0, 0.0]), np.array([0.0, -3.0])
+    path = np.array([[0.0, 0.0], [0.0, 20.0]])
+    traj = rollout_path(p, v, path, 5.0, 2.0, 0.1, 40)
+    assert traj[:20, 1].min() < -2.1 and traj[-1, 1] > 2.0  # south first, then north
+    disc = [Disc(-10.0, -2.5, 5.0, 0.0, 1.0)]
+    assert nominal_gap(p, v, path, disc, 0.8, 5.0, 2.0, 4.0) < 0
+    # with no path at all the robot brakes where it goes
+    assert nominal_gap(p, v, None, disc, 0.8, 5.0, 2.0, 4.0) < 0
+    still = np.zeros(2)
+    assert nominal_gap(p, still, path, disc, 0.8, 5.0, 2.0, 4.0) > 0.5
+
+
+def test_keeping_to_a_path_is_no_faster_than_its_cap() -> None:
+    p, v = np.zeros(2), np.zeros(2)
+    path = np.array([[0.0, 0.0], [50.0, 0.0]])
+    traj = rollout_path(p, v, path, 5.0, 2.0, 0.1, 40, cap=1.5)
+    steps = np.linalg.norm(np.diff(traj, axis=0), axis=1) / 0.1
+    assert steps.max() <= 1.5 + 1e-9 and traj[-1, 0] > 5.0

@@ -853,7 +853,7 @@ class RobotAgent:
                 self.state = "yielding"
                 self.event("yielding", "a moving object is near")
             if way_out.kind == "path":
-                return self.follower.command(self.robot, dt)
+                return self._capped(self.follower.command(self.robot, dt), stop_at)
             return way_out.command
         if self._left_path and self.path is not None:
             # out of a moving object's way, off the path: a straight line back to it
@@ -948,15 +948,21 @@ class RobotAgent:
             if self.hold_since is not None:
                 self.hold_since = None
                 self.state = "moving"
-        cmd = self.follower.command(self.robot, dt)
-        n = float(np.linalg.norm(cmd))
+        return self._capped(self.follower.command(self.robot, dt), stop_at)
+
+    def path_speed_cap(self, stop_at: float | None) -> float:
+        """The speed along the path: what the sonar sees ahead allows
+        (``sight_speed``), and with a moving object's way ahead (``stop_at`` metres
+        along the path), no faster than a stop short of it."""
         cap = self.sight_speed
         if stop_at is not None:
-            # a moving object's way ahead: no further than a stop short of it
             cap = min(cap, math.sqrt(2.0 * self.spec.max_accel * 0.8 * max(stop_at - 0.05, 0.0)))
-        if n > cap:
-            cmd = cmd * (cap / n)
-        return cmd
+        return cap
+
+    def _capped(self, cmd: Array, stop_at: float | None) -> Array:
+        cap = self.path_speed_cap(stop_at)
+        n = float(np.linalg.norm(cmd))
+        return cmd * (cap / n) if n > cap else cmd
 
     def _fresh_support(self, poly: Polygon) -> str:
         """What the latest sweep says of ``poly``: "static", "moving" or "gone"."""
@@ -1309,12 +1315,16 @@ class RobotAgent:
         horizon = o.mover_horizon_s + self.robot.speed / self.spec.max_accel
         reach = self.spec.max_speed * horizon + 1.0
         # short of a moving object's way, the robot goes no further than ``stop_at``
+        # (and beyond the horizon by a stop from full speed: the follower slows down
+        # before the end of the path it is given)
+        reach += stopping_distance(self.spec.max_speed, self.spec.max_accel)
         ahead = self.ahead(reach if stop_at is None else min(reach, stop_at))
         pts = np.asarray(ahead.coords, dtype=float) if ahead is not None else None
         if stop_at is not None and stop_at < 0.1:
             pts = None
-        gap = nominal_gap(p, self.robot.speed, pts, discs, self.radius,
-                          self.spec.max_speed, self.spec.max_accel, horizon)
+        path_cap = self.path_speed_cap(stop_at)
+        gap = nominal_gap(p, v, pts, discs, self.radius, self.spec.max_speed,
+                          self.spec.max_accel, horizon, cap=path_cap)
         need = o.robot_margin + (0.4 if self._escaping else 0.0)
         if gap >= need:
             if self._escaping:
@@ -1384,7 +1394,7 @@ class RobotAgent:
                 p, v, pts, discs, free, self.radius,
                 self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
                 horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
-                prefer_end=out_of_ways if ways else None,
+                prefer_end=out_of_ways if ways else None, path_cap=path_cap,
             )
 
         out = choose(free)

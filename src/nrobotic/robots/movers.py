@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from nrobotic.robots.kinematics import HolonomicRobot, PathFollower
 from nrobotic.robots.sensors import Hits, Sweep
 
 Array = npt.NDArray[np.float64]
@@ -267,22 +268,25 @@ def rollout_targets(
 
 
 def rollout_path(
-    p: Array, speed: float, path: Array, vmax: float, amax: float, dt: float, steps: int
+    p: Array, v: Array, path: Array, vmax: float, amax: float, dt: float, steps: int,
+    cap: float = math.inf,
 ) -> Array:
-    """Positions ``(steps, 2)`` along ``path`` (starting near ``p``), speeding up to ``vmax``."""
-    pts = np.vstack([p[None], path])
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    t = dt * np.arange(1, steps + 1)
-    t_full = max(vmax - speed, 0.0) / amax
-    s = np.where(
-        t < t_full, speed * t + 0.5 * amax * t**2,
-        speed * t_full + 0.5 * amax * t_full**2 + vmax * (t - t_full),
-    )
-    s = np.minimum(s, cum[-1])
-    x = np.interp(s, cum, pts[:, 0])
-    y = np.interp(s, cum, pts[:, 1])
-    return np.column_stack([x, y])
+    """Positions ``(steps, 2)`` of the robot at ``p`` moving at ``v`` as the path follower
+    drives it along ``path`` (starting at ``p``), its commands no faster than ``cap``: a
+    robot moving against the path's way brakes before it goes along it, and it stops at
+    the path's end."""
+    robot = HolonomicRobot(float(p[0]), float(p[1]), vx=float(v[0]), vy=float(v[1]),
+                           max_speed=vmax, max_accel=amax)
+    follower = PathFollower(np.vstack([p[None], path]))
+    out = np.empty((steps, 2))
+    for k in range(steps):
+        cmd = follower.command(robot, dt)
+        n = math.hypot(float(cmd[0]), float(cmd[1]))
+        if n > cap:
+            cmd = cmd * (cap / n)
+        robot.step(dt, cmd)
+        out[k] = (robot.x, robot.y)
+    return out
 
 
 def min_gap(
@@ -357,6 +361,7 @@ def escape(
     robot_gap: float = 0.2,
     discount: float = 0.0,
     prefer_end: Callable[[Array], npt.NDArray[np.bool_]] | None = None,
+    path_cap: float = math.inf,
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
@@ -373,7 +378,8 @@ def escape(
     robot sticks to one way out rather than dithering between two. ``prefer_end``
     (a callable taking ``(n, 2)`` points, returning which are good places to end up,
     such as out of a moving object's way) puts first, after the robots, the
-    candidates that end at such a place.
+    candidates that end at such a place. Keeping to the path is rolled out as the
+    path follower drives it, no faster than ``path_cap``.
     """
     steps = max(round(horizon_s / dt), 1)
     speed = float(np.linalg.norm(v))
@@ -389,7 +395,7 @@ def escape(
     traj = rollout_targets(p, v, tg, vmax, amax, dt, steps)
     kinds = ["brake"] + ["aside"] * (len(tg) - 1)
     if path_ahead is not None and len(path_ahead) >= 1:
-        along = rollout_path(p, speed, path_ahead, vmax, amax, dt, steps)
+        along = rollout_path(p, v, path_ahead, vmax, amax, dt, steps, path_cap)
         traj = np.concatenate([traj, along[None]], axis=0)
         kinds.append("path")
     assert callable(free)
@@ -443,15 +449,13 @@ def escape(
 
 
 def nominal_gap(
-    p: Array, speed: float, path_ahead: Array | None, discs: list[Disc], own_radius: float,
-    vmax: float, amax: float, horizon_s: float, dt: float = 0.1,
+    p: Array, v: Array, path_ahead: Array | None, discs: list[Disc], own_radius: float,
+    vmax: float, amax: float, horizon_s: float, dt: float = 0.1, cap: float = math.inf,
 ) -> float:
-    """Smallest predicted gap if the robot goes on along its path."""
+    """Smallest predicted gap if the robot goes on along its path (without one, brakes)."""
     steps = max(round(horizon_s / dt), 1)
-    if path_ahead is None or len(path_ahead) == 0:
-        traj = np.repeat(p[None, None], steps, axis=1)
-    else:
-        traj = rollout_path(p, speed, path_ahead, vmax, amax, dt, steps)[None]
+    path = p[None] if path_ahead is None or len(path_ahead) == 0 else path_ahead
+    traj = rollout_path(p, v, path, vmax, amax, dt, steps, cap)[None]
     return float(min_gap(traj, discs, own_radius, dt)[0])
 
 
