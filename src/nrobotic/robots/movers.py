@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower
-from nrobotic.robots.sensors import Hits, Sweep
+from nrobotic.robots.sensors import Hits, Sweep, nearest_on_discs
 
 Array = npt.NDArray[np.float64]
 
@@ -508,26 +508,10 @@ class Cones:
     def nearest_grid(self, centres: Array, radii: Array) -> Array:
         """As :meth:`nearest`, ``(N, R, S)``, for every centre with every one of
         ``radii`` (``(R,)``, or ``(N, R)`` per centre)."""
-        v = centres[:, None, :] - self.origins[None, :, :]  # (N, S, 2)
-        dist2 = np.einsum("nsk,nsk->ns", v, v)[:, None, :]
+        rel = centres[:, None, None, :] - self.origins[None, None, :, :]  # (N, 1, S, 2)
         r = np.asarray(radii, dtype=float)
         r = (r[None, :] if r.ndim == 1 else r)[:, :, None]  # (N or 1, R, 1)
-        r2 = r**2
-        along = np.einsum("nsk,sk->ns", v, self.axes)[:, None, :]
-        cos_h = np.cos(self.half_angle)
-        inside = along >= np.sqrt(dist2) * cos_h
-        out = np.where(inside, np.maximum(np.sqrt(dist2) - r, 0.0), np.inf)
-        sin_h = np.sin(self.half_angle)
-        for sign in (-1.0, 1.0):
-            s = sign * sin_h
-            edge = np.column_stack([cos_h * self.axes[:, 0] - s * self.axes[:, 1],
-                                    s * self.axes[:, 0] + cos_h * self.axes[:, 1]])
-            t = np.einsum("nsk,sk->ns", v, edge)[:, None, :]
-            perp2 = np.maximum(dist2 - t**2, 0.0)
-            half = np.sqrt(np.maximum(r2 - perp2, 0.0))
-            hit = (perp2 < r2) & (t + half > 0)
-            out = np.minimum(out, np.where(hit, np.maximum(t - half, 0.0), np.inf))
-        return np.asarray(out)
+        return nearest_on_discs(rel, r, self.axes, self.half_angle)
 
 
 #: object radii a sighting's disc is fitted over, metres

@@ -84,8 +84,8 @@ def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> 
     ``origins`` and ``axes`` are ``(S, 2)``, the axes unit vectors; ``half_angle``
     in radians. The nearest point of a segment within a cone is one of its ends,
     where it crosses one of the cone's two edges, or the foot of the perpendicular
-    from the apex; of a disc, the point towards its centre, or where it meets an
-    edge of the cone. An apex inside a circle gives 0.
+    from the apex; of a disc, see :func:`nearest_on_discs`. An apex inside a circle
+    gives 0.
     """
     o = np.asarray(origins, dtype=float).reshape(-1, 2)
     a = np.asarray(axes, dtype=float).reshape(-1, 2)
@@ -125,20 +125,41 @@ def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> 
         best = np.min(np.stack([c.min(axis=1) for c in cand]), axis=0)
     if len(scene.circles):
         c = scene.circles
-        vx = c[None, :, 0] - o[:, 0:1]  # (S, C)
-        vy = c[None, :, 1] - o[:, 1:2]
-        dist = np.hypot(vx, vy)
-        rad = c[None, :, 2]
-        towards = np.where(within(vx, vy), np.maximum(dist - rad, 0.0), np.inf)
-        out = np.where(dist <= rad, 0.0, towards)
-        for b in sides:
-            proj = b[:, 0:1] * vx + b[:, 1:2] * vy
-            disc = proj**2 - (dist**2 - rad**2)
-            with np.errstate(invalid="ignore"):
-                near = proj - np.sqrt(disc)
-            out = np.minimum(out, np.where((disc >= 0) & (near >= 0), near, np.inf))
-        best = np.minimum(best, out.min(axis=1))
+        rel = c[:, None, :2] - o[None, :, :]  # (C, S, 2)
+        near = nearest_on_discs(rel, c[:, 2:3], a, half_angle)
+        best = np.minimum(best, near.min(axis=0))
     return np.asarray(best, dtype=float)
+
+
+def nearest_on_discs(
+    rel: Array, radii: Array | float, axes: Array, half_angle: Array | float
+) -> Array:
+    """Distance from the apex of each of ``S`` cones to the nearest point of a disc
+    within the cone: ``inf`` where the disc misses the cone, 0 from inside it.
+
+    ``rel`` is ``(..., S, 2)``, disc centres relative to each cone's apex; ``radii``
+    broadcasts against ``rel[..., 0]``; ``axes`` ``(S, 2)`` unit vectors;
+    ``half_angle`` radians, one or ``(S,)``. The nearest point is the one towards the
+    centre when that lies within the cone, else where the disc meets one of the
+    cone's edges.
+    """
+    vx, vy = rel[..., 0], rel[..., 1]
+    dist2 = vx * vx + vy * vy
+    dist = np.sqrt(dist2)
+    r = np.asarray(radii, dtype=float)
+    r2 = r * r
+    cos_h, sin_h = np.cos(half_angle), np.sin(half_angle)
+    ax, ay = axes[:, 0], axes[:, 1]
+    inside = vx * ax + vy * ay >= dist * cos_h - 1e-12
+    out = np.where(inside, np.maximum(dist - r, 0.0), np.inf)
+    for sign in (-1.0, 1.0):
+        s = sign * sin_h
+        t = vx * (cos_h * ax - s * ay) + vy * (s * ax + cos_h * ay)  # along the edge
+        perp2 = np.maximum(dist2 - t * t, 0.0)
+        half = np.sqrt(np.maximum(r2 - perp2, 0.0))
+        hit = (perp2 < r2) & (t + half > 0)
+        out = np.minimum(out, np.where(hit, np.maximum(t - half, 0.0), np.inf))
+    return np.asarray(out, dtype=float)
 
 
 class _SensorOptions(BaseModel):
