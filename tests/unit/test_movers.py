@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import LineString, Point, Polygon
 
 from nrobotic.bus import MemoryBus
 from nrobotic.config import ManualClock
@@ -581,3 +581,36 @@ def test_keeping_to_a_path_is_no_faster_than_its_cap() -> None:
     traj = rollout_path(p, v, path, 5.0, 2.0, 0.1, 40, cap=1.5)
     steps = np.linalg.norm(np.diff(traj, axis=0), axis=1) / 0.1
     assert steps.max() <= 1.5 + 1e-9 and traj[-1, 0] > 5.0
+
+
+def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> None:
+    """A robot crossing a main aisle northwards meets a forklift coming along it, its
+    disc 1.8 m bigger than the part seen (as warehouse6 seed 18 r3 did). Every way out
+    touches that disc within the horizon; stepping back out of the forklift's way
+    (south, where its way does not go) would still take the robot into the forklift as
+    it brakes, while fleeing east along the aisle keeps clear of it. The escape flees,
+    and the true forklift passes clear."""
+    shelves = shapely.union_all([shapely.box(68, 10, 74, 32), shapely.box(68, 40, 74, 62),
+                                 shapely.box(84, 10, 90, 32), shapely.box(84, 40, 90, 62)])
+    grown = shelves.buffer(0.8)
+    shapely.prepare(grown)
+
+    def free(q: np.ndarray) -> np.ndarray:
+        return ~shapely.contains_xy(grown, q[:, 0], q[:, 1])
+
+    p, v = np.array([83.2, 33.9]), np.array([0.7, 2.3])
+    seen, extent = 2.3, 1.8
+    d = Disc(76.4, 36.0, 2.8, 0.1, seen + extent, 0.15, 1e9, True, 0.3, extent)
+    way = LineString([(d.x, d.y), (d.x + 8 * d.vx, d.y + 8 * d.vy)]).buffer(d.radius + 0.2)
+
+    def out_of_way(q: np.ndarray) -> np.ndarray:
+        return ~shapely.dwithin(way, shapely.points(q), 0.8)
+
+    path = np.array([[83.2, 33.9], [83.5, 40.0], [82.0, 60.0]])
+    out = escape(p, v, path, [d], free, 0.8, 5.0, 2.0, 1.0, horizon_s=4.0,
+                 prefer_end=out_of_way)
+    assert out.gap < 0 and out.target is not None and out.target[0] > p[0] + 3.0
+    traj = rollout_targets(p, v, out.target[None], 5.0, 2.0, 0.1, 40)[0]
+    t = 0.1 * np.arange(1, 41)
+    forklift = np.column_stack([76.9 + 3.0 * t, np.full_like(t, 36.0)])
+    assert (np.linalg.norm(traj - forklift, axis=1) - 2.0 - 0.8).min() > 0.2

@@ -1166,7 +1166,8 @@ class RobotAgent:
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
-                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread))
+                            trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
+                            self.opts.mover_extent))
         return out
 
     def mover_ways(

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -236,6 +236,14 @@ class Disc:
     #: standard deviation of its velocity across its heading, m/s: :func:`min_gap` also
     #: tries the velocity turned that far (times ``FAN_SIGMAS``) to either side
     spread: float = 0.0
+    #: how much of ``radius`` is a margin for the part of the object nobody saw (the
+    #: rest is its fitted size): :func:`escape` keeps clear of the whole radius if it
+    #: can, and of the seen part before all else
+    extent: float = 0.0
+
+    def seen(self) -> Disc:
+        """This disc without its ``extent``."""
+        return replace(self, radius=max(self.radius - self.extent, 0.0), extent=0.0)
 
 
 #: how many standard deviations of ``Disc.spread`` the velocity hypotheses lie apart
@@ -371,14 +379,18 @@ def escape(
     beats any that does not; among those, the largest gap to ``discs`` wins. A gap
     predicted ``t`` seconds ahead counts ``discount · t`` metres more: a contact in
     half a second is worse than one in four, which there is time to see better.
-    When every candidate is predicted to touch a disc, the one whose first contact
-    comes latest wins, then the shallowest (:func:`gaps_and_contact`; ``keep_bonus``
-    then counts as seconds of contact put off).
+    When every candidate is predicted to touch a disc, those that keep clear of the
+    discs less their ``extent`` (the part of the object seen) come first, the larger
+    that gap the better; when none does, the one whose first contact comes latest
+    wins, then the shallowest (:func:`gaps_and_contact`; ``keep_bonus`` then counts
+    as seconds of contact put off).
     ``keep`` is the target chosen last time: it gets ``keep_bonus`` so that the
     robot sticks to one way out rather than dithering between two. ``prefer_end``
     (a callable taking ``(n, 2)`` points, returning which are good places to end up,
     such as out of a moving object's way) puts first, after the robots, the
-    candidates that end at such a place. Keeping to the path is rolled out as the
+    candidates that end at such a place, among those that keep clear best (of the
+    discs, else of their seen part): fleeing along a forklift's way beats stepping
+    out of it into the forklift. Keeping to the path is rolled out as the
     path follower drives it, no faster than ``path_cap``.
     """
     steps = max(round(horizon_s / dt), 1)
@@ -401,17 +413,29 @@ def escape(
     assert callable(free)
     ok = np.asarray(free(traj.reshape(-1, 2)), dtype=bool).reshape(len(traj), steps).all(axis=1)
     gaps, contact = gaps_and_contact(traj, discs, own_radius, dt, discount)
+    if any(d.extent > 0 for d in discs):
+        seen_gaps, seen_contact = gaps_and_contact(traj, [d.seen() for d in discs],
+                                                   own_radius, dt, discount)
+    else:
+        seen_gaps, seen_contact = gaps, contact
     if robots:
         r_gaps, r_contact = gaps_and_contact(traj, robots, own_radius, dt, discount)
         gaps = np.minimum(gaps, r_gaps)
         contact = np.minimum(contact, r_contact)
+        seen_gaps = np.minimum(seen_gaps, r_gaps)
+        seen_contact = np.minimum(seen_contact, r_contact)
         clear = r_gaps >= robot_gap
         if (clear & ok).any():
             ok = ok & clear
-    if prefer_end is not None:
+    # how far each candidate keeps clear: 0 of the discs, 1 of what was seen of the
+    # objects only, 2 of neither
+    tier = np.where(gaps >= 0, 0, np.where(seen_gaps >= 0, 1, 2))
+    if prefer_end is not None and ok.any():
+        # ending in a good place counts among the candidates that keep clear best
         good = np.asarray(prefer_end(traj[:, -1]), dtype=bool)
-        if (good & ok).any():
-            ok = ok & good
+        best = ok & (tier == tier[ok].min())
+        if (good & best).any():
+            ok = ok & ~(best & ~good)
     # direction preference: where the path goes (or where the robot moves)
     if path_ahead is not None and len(path_ahead) >= 1:
         ref = path_ahead[min(len(path_ahead) - 1, 1)] - p
@@ -424,12 +448,14 @@ def escape(
     cos = (disp @ ref) / dn
     cos = np.where(np.linalg.norm(disp, axis=1) < 0.3, 0.0, cos)
     score = np.minimum(gaps, margin) + 0.05 * cos
-    # a candidate predicted to touch ranks below every one that does not, and the
-    # later its first contact the better (there is time to see the object better);
-    # then the shallower the contact (a metre of it counts as 0.05 s)
-    touching = gaps < 0
-    score = np.where(touching, -100.0 + np.minimum(contact, horizon_s)
-                     + 0.05 * np.maximum(gaps, -10.0), score)
+    # a candidate predicted to touch ranks below every one that does not; of those,
+    # the ones clear of what was seen of the objects first, the larger that gap the
+    # better; then the later the first contact the better (there is time to see the
+    # object better), then the shallower the contact (a metre of it counts as 0.05 s)
+    extent = max((d.extent for d in discs), default=0.0)
+    score = np.where(tier == 1, -50.0 + np.minimum(seen_gaps, extent) + 0.05 * cos, score)
+    score = np.where(tier == 2, -100.0 + np.minimum(seen_contact, horizon_s)
+                     + 0.05 * np.maximum(seen_gaps, -10.0), score)
     if keep is not None:
         score[len(tg) - 1] += keep_bonus
     score = np.where(ok, score, -np.inf)
