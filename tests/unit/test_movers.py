@@ -614,3 +614,32 @@ def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> 
     t = 0.1 * np.arange(1, 41)
     forklift = np.column_stack([76.9 + 3.0 * t, np.full_like(t, 36.0)])
     assert (np.linalg.norm(traj - forklift, axis=1) - 2.0 - 0.8).min() > 0.2
+
+
+def test_an_escape_keeps_to_free_space_between_the_steps_of_its_rollout() -> None:
+    """Random rooms of posts (discs grown by the robot's radius) round a fast robot,
+    with an object coming at it: the way out chosen, rolled out at the agent's 20 Hz
+    control tick, cuts no post by more than a centimetre (the escape rolls out at 0.1
+    s steps, half a metre at 5 m/s, and checking only the steps let the chord between
+    two free ones cut a post by up to 3 cm)."""
+    rng = np.random.default_rng(7)
+    worst = np.inf
+    reach = 0.8 + 0.05
+    for _ in range(150):
+        posts = rng.uniform(-6.0, 6.0, (14, 2))
+        posts = posts[np.linalg.norm(posts, axis=1) > 1.6]
+
+        def free(q: np.ndarray, posts: np.ndarray = posts) -> np.ndarray:
+            d = np.linalg.norm(q[:, None, :] - posts[None], axis=2)
+            return np.asarray((d > reach).all(axis=1))
+
+        ang = rng.uniform(0, 2 * np.pi)
+        u = np.array([np.cos(ang), np.sin(ang)])
+        mover = [Disc(8 * u[0], 8 * u[1], -3 * u[0], -3 * u[1], 2.0)]
+        out = escape(np.zeros(2), 5.0 * u, None, mover, free, 0.8, 5.0, 2.0, 1.0)
+        if out.target is None:
+            continue
+        ticks = rollout_targets(np.zeros(2), 5.0 * u, out.target[None], 5.0, 2.0, 0.05, 80)[0]
+        d = np.linalg.norm(ticks[:, None, :] - posts[None], axis=2).min() - reach
+        worst = min(worst, float(d))
+    assert worst > -0.01

@@ -343,6 +343,10 @@ def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
     return out
 
 
+#: points an escape's free space is checked at per step of its rollout
+FREE_SUBSTEPS = 3
+
+
 @dataclass(frozen=True)
 class Escape:
     command: Array
@@ -411,7 +415,13 @@ def escape(
         traj = np.concatenate([traj, along[None]], axis=0)
         kinds.append("path")
     assert callable(free)
-    ok = np.asarray(free(traj.reshape(-1, 2)), dtype=bool).reshape(len(traj), steps).all(axis=1)
+    # free at every step and between steps (at 5 m/s a step is half a metre, and the
+    # chord past a corner between two free steps can cut it by centimetres)
+    full = np.concatenate([np.repeat(p[None, None], len(traj), axis=0), traj], axis=1)
+    w = np.arange(1, FREE_SUBSTEPS + 1, dtype=float)[:, None, None, None] / FREE_SUBSTEPS
+    pts = full[None, :, :-1] + w * (full[None, :, 1:] - full[None, :, :-1])  # (K, C, T, 2)
+    at = np.asarray(free(pts.reshape(-1, 2)), dtype=bool)
+    ok = at.reshape(FREE_SUBSTEPS, len(traj), steps).all(axis=(0, 2))
     gaps, contact = gaps_and_contact(traj, discs, own_radius, dt, discount)
     if any(d.extent > 0 for d in discs):
         seen_gaps, seen_contact = gaps_and_contact(traj, [d.seen() for d in discs],
