@@ -162,6 +162,7 @@ class PathFollower:
         #: Index of the segment being followed: ``path[segment] -> path[segment + 1]``.
         self.segment = 0
         self.braking = False
+        self._corner_cache: tuple[float, Array] | None = None
 
     @property
     def goal(self) -> Array:
@@ -173,7 +174,8 @@ class PathFollower:
 
     def done(self, robot: HolonomicRobot) -> bool:
         """At the goal (within tolerance) and stopped."""
-        near = float(np.linalg.norm(robot.position - self.goal)) <= self.options.goal_tolerance_m
+        g = self.path[-1]
+        near = math.hypot(robot.x - g[0], robot.y - g[1]) <= self.options.goal_tolerance_m
         return near and robot.speed <= self.options.stop_speed
 
     def remaining(self, robot: HolonomicRobot) -> Array:
@@ -182,9 +184,13 @@ class PathFollower:
 
     def corner_speed(self, a: float) -> Array:
         """Speed limit (m/s) at every vertex for a planning deceleration ``a`` (m/s²)."""
-        tol = self.options.corner_tolerance_m
-        with np.errstate(divide="ignore"):
-            return np.asarray(np.sqrt(2.0 * a * tol) / self._turn, dtype=float)
+        cached = self._corner_cache
+        if cached is None or cached[0] != a:
+            tol = self.options.corner_tolerance_m
+            with np.errstate(divide="ignore"):
+                cached = (a, np.asarray(np.sqrt(2.0 * a * tol) / self._turn, dtype=float))
+            self._corner_cache = cached
+        return cached[1]
 
     def command(self, robot: HolonomicRobot, dt: float) -> Array:
         """The velocity (m/s, world frame) to command for the next ``dt`` seconds."""
@@ -197,7 +203,8 @@ class PathFollower:
         while self.segment < last:
             k = self.segment
             t = float(np.dot(p - self.path[k], self.units[k])) / self.lengths[k]
-            if t < 1.0 and np.linalg.norm(self.path[k + 1] - p) > switch:
+            nxt = self.path[k + 1]
+            if t < 1.0 and math.hypot(nxt[0] - p[0], nxt[1] - p[1]) > switch:
                 break
             self.segment += 1
         k = self.segment
@@ -205,13 +212,14 @@ class PathFollower:
         along = min(max(float(np.dot(p - a, u)), 0.0), seg_len)
         carrot = a + u * min(along + opts.lookahead_m, seg_len)
         heading = carrot - p
-        norm = float(np.linalg.norm(heading))
+        norm = math.hypot(heading[0], heading[1])
         if norm < 1e-9:
             if k == last:
                 return np.zeros(2)
             heading, norm = u, 1.0
         # the vertices ahead: distances from the robot and speed limits
-        dist = float(np.linalg.norm(self.path[k + 1] - p)) + (
+        nxt = self.path[k + 1]
+        dist = math.hypot(nxt[0] - p[0], nxt[1] - p[1]) + (
             self.cumulative[k + 1 :] - self.cumulative[k + 1]
         )
         a_plan = opts.accel_fraction * robot.max_accel
