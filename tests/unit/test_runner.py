@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -28,3 +29,22 @@ def test_a_stop_signal_inside_the_events_wait_sets_the_event(signum: int) -> Non
     p = subprocess.run([sys.executable, "-c", _SIGNAL_INSIDE_WAIT.format(name=name)],
                        capture_output=True, timeout=20, check=False)
     assert p.returncode == 0, p.stderr.decode(errors="replace")
+
+
+def test_a_stop_signal_to_the_launcher_is_raised_where_it_waits_not_where_it_lands() -> None:
+    """Ctrl-C (or SIGTERM) on `nrobotic launch` becomes `Terminated` at the launcher's
+    next wait, not inside whatever code the main thread was running then (a lock's, a
+    progress display's: the cleanup then hung on it)."""
+    from nrobotic.platform import launch
+
+    restore = launch._raise_on_stop_signals()
+    assert restore is not None
+    try:
+        os.kill(os.getpid(), signal.SIGINT)  # delivered at once, to this main thread
+        done = True  # reached: the handler raised nothing here
+        with pytest.raises(launch.Terminated, match="SIGINT"):
+            launch._check_stop()
+        assert done
+    finally:
+        restore()
+        launch._received.clear()

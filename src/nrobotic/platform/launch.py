@@ -38,26 +38,33 @@ RECORDER = "recorder"
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP reached the launcher: stop the fleet as on Ctrl-C."""
+    """SIGTERM, SIGHUP or SIGINT (Ctrl-C) reached the launcher: stop the fleet."""
 
 
-_STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+#: the stop signals received, by name (the handler appends; the launcher's loops look)
+_received: list[str] = []
 
 
 def _raise_on_stop_signals() -> Callable[[], None] | None:
-    """Turn SIGTERM and SIGHUP into :class:`Terminated`; returns what restores them.
+    """Turn SIGTERM, SIGHUP and SIGINT into :class:`Terminated`, raised at the next
+    point where the launcher waits (:func:`_check_stop`); returns what restores them.
 
-    Python's default for these signals ends the process at once, skipping every
+    Python's default for SIGTERM and SIGHUP ends the process at once, skipping every
     ``finally``: the robots, the coordinator and the recorder (each in its own
-    process group) would be left running. Signal handlers can be set only from
-    the main thread; elsewhere this does nothing and returns None.
+    process group) would be left running. An exception raised by the handler itself
+    (SIGINT's default) can land inside any code of the main thread, a lock's or a
+    progress display's halfway through, and the cleanup then waited on it: a launch
+    stopped by Ctrl-C once did not exit. The handler only notes the signal. Signal
+    handlers can be set only from the main thread; elsewhere this does nothing and
+    returns None.
     """
     if threading.current_thread() is not threading.main_thread():
         return None
+    _received.clear()
 
     def on_signal(signum: int, _frame: object) -> None:
-        _ignore_stop_signals()  # one is enough; more must not cut the cleanup short
-        raise Terminated(signal.Signals(signum).name)
+        _received.append(signal.Signals(signum).name)
 
     before = {s: signal.signal(s, on_signal) for s in _STOP_SIGNALS}
 
@@ -66,6 +73,12 @@ def _raise_on_stop_signals() -> Callable[[], None] | None:
             signal.signal(s, handler)
 
     return restore
+
+
+def _check_stop() -> None:
+    """Raise :class:`Terminated` if a stop signal came."""
+    if _received:
+        raise Terminated(_received[0])
 
 
 def _ignore_stop_signals() -> None:
@@ -278,7 +291,8 @@ def launch(scenario_path: Path, scenario: Scenario, opts: LaunchOptions) -> dict
         _follow(console, monitor, fleet, mission_ids, opts)
     except KeyboardInterrupt as err:
         interrupted = True
-        why = f"{err} received" if isinstance(err, Terminated) else "interrupted"
+        why = (f"{err} received" if isinstance(err, Terminated) and str(err) != "SIGINT"
+               else "interrupted")
         console.print(f"[yellow]{why}: stopping every process[/yellow]")
         mission_ids = []  # the summary then has no mission results
     finally:
@@ -343,6 +357,7 @@ def _wait_recorder(proc: Proc, path: Path, deadline_s: float) -> None:
         if path.exists() and path.stat().st_size > 0:
             return
         time.sleep(0.05)
+        _check_stop()
     raise LaunchError(f"the recorder did not start within {deadline_s:g} s; see {proc.log.name}")
 
 
@@ -365,6 +380,7 @@ def _wait_ready(
         if have_map and up and posed:
             return
         time.sleep(0.1)
+        _check_stop()
     raise LaunchError("the coordinator and robots did not come up within "
                       f"{deadline_s:g} s (alive: {sorted(monitor.alive)})")
 
@@ -397,6 +413,7 @@ def _follow(console: Any, monitor: Monitor, fleet: Fleet, ids: list[str],
     ) as progress:
         task = progress.add_task("missions", total=len(ids))
         while time.monotonic() < deadline:
+            _check_stop()
             with monitor.lock:
                 done = sum(
                     1 for i in ids
