@@ -169,6 +169,14 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
         sim.close()
 
 
+def _lone_robot(name: str, size: tuple[float, float], start: tuple[float, float]) -> Sim:
+    """An empty hall ``size`` metres with one robot ``r`` (radius 0.5 m, 3 m/s) at ``start``."""
+    return Sim(parse_scenario({
+        "name": name, "bounds": [0, 0, *size],
+        "robots": [{"id": "r", "start": list(start), "radius": 0.5, "max_speed": 3.0}],
+    }))
+
+
 def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
     """A robot that stopped inside the inflated margin of an object it just reported,
     between that object and another: the nearest point of the free space lies on a
@@ -178,11 +186,7 @@ def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
 
     from nrobotic.planner.world import World
 
-    scn = parse_scenario({
-        "name": "sliver", "bounds": [0, 0, 30, 20],
-        "robots": [{"id": "r", "start": [10, 10], "radius": 0.5, "max_speed": 3.0}],
-    })
-    sim = Sim(scn)
+    sim = _lone_robot("sliver", (30, 20), (10, 10))
     try:
         agent = sim.agents[0]
         r = agent.radius
@@ -294,11 +298,7 @@ def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
     still be made again with the grown outline."""
     from shapely.geometry import box
 
-    scn = parse_scenario({
-        "name": "grow", "bounds": [0, 0, 30, 20],
-        "robots": [{"id": "r", "start": [2, 10], "radius": 0.5, "max_speed": 3.0}],
-    })
-    sim = Sim(scn)
+    sim = _lone_robot("grow", (30, 20), (2, 10))
     try:
         agent = sim.agents[0]
         # the reports do not reach the coordinator: its map, coming back with them,
@@ -327,11 +327,7 @@ def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> No
 
     from nrobotic.robots.movers import Disc
 
-    scn = parse_scenario({
-        "name": "flee", "bounds": [0, 0, 40, 30],
-        "robots": [{"id": "r", "start": [12, 15], "radius": 0.5, "max_speed": 3.0}],
-    })
-    sim = Sim(scn)
+    sim = _lone_robot("flee", (40, 30), (12, 15))
     try:
         agent = sim.agents[0]
         pallet = box(2.0, 11.0, 11.0, 19.0)

@@ -77,7 +77,8 @@ from nrobotic.robots.movers import (
     Track,
     escape,
     fit_disc,
-    nominal_gap,
+    going_on,
+    min_gap,
     return_covariances,
 )
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
@@ -1324,8 +1325,11 @@ class RobotAgent:
         if stop_at is not None and stop_at < 0.1:
             pts = None
         path_cap = self.path_speed_cap(stop_at)
-        gap = nominal_gap(p, v, pts, discs, self.radius, self.spec.max_speed,
-                          self.spec.max_accel, horizon, cap=path_cap)
+        # going on along the path, rolled out once over the escape's horizon too
+        along = going_on(p, v, pts, self.spec.max_speed, self.spec.max_accel,
+                         max(horizon, 4.0), cap=path_cap)
+        steps = max(round(horizon / 0.1), 1)
+        gap = float(min_gap(along[None, :steps], discs, self.radius, 0.1)[0])
         need = o.robot_margin + (0.4 if self._escaping else 0.0)
         if gap >= need:
             if self._escaping:
@@ -1396,6 +1400,7 @@ class RobotAgent:
                 self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
                 horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
                 prefer_end=out_of_ways if ways else None, path_cap=path_cap,
+                path_rollout=along,
             )
 
         out = choose(free)

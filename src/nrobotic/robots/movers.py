@@ -374,6 +374,7 @@ def escape(
     discount: float = 0.0,
     prefer_end: Callable[[Array], npt.NDArray[np.bool_]] | None = None,
     path_cap: float = math.inf,
+    path_rollout: Array | None = None,
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
@@ -395,7 +396,9 @@ def escape(
     candidates that end at such a place, among those that keep clear best (of the
     discs, else of their seen part): fleeing along a forklift's way beats stepping
     out of it into the forklift. Keeping to the path is rolled out as the
-    path follower drives it, no faster than ``path_cap``.
+    path follower drives it, no faster than ``path_cap`` (or given, as
+    ``path_rollout``, by a caller that rolled it out already: the first ``horizon_s``
+    of it are used).
     """
     steps = max(round(horizon_s / dt), 1)
     speed = float(np.linalg.norm(v))
@@ -411,7 +414,10 @@ def escape(
     traj = rollout_targets(p, v, tg, vmax, amax, dt, steps)
     kinds = ["brake"] + ["aside"] * (len(tg) - 1)
     if path_ahead is not None and len(path_ahead) >= 1:
-        along = rollout_path(p, v, path_ahead, vmax, amax, dt, steps, path_cap)
+        if path_rollout is not None and len(path_rollout) >= steps:
+            along = path_rollout[:steps]
+        else:
+            along = rollout_path(p, v, path_ahead, vmax, amax, dt, steps, path_cap)
         traj = np.concatenate([traj, along[None]], axis=0)
         kinds.append("path")
     assert callable(free)
@@ -484,15 +490,24 @@ def escape(
     return Escape(np.asarray(cmd, dtype=float), float(gaps[k]), kinds[k], tgt.copy())
 
 
+def going_on(
+    p: Array, v: Array, path_ahead: Array | None, vmax: float, amax: float,
+    horizon_s: float, dt: float = 0.1, cap: float = math.inf,
+) -> Array:
+    """Positions ``(steps, 2)`` over ``horizon_s`` if the robot goes on along its path
+    (without one, brakes): :func:`rollout_path`."""
+    steps = max(round(horizon_s / dt), 1)
+    path = p[None] if path_ahead is None or len(path_ahead) == 0 else path_ahead
+    return rollout_path(p, v, path, vmax, amax, dt, steps, cap)
+
+
 def nominal_gap(
     p: Array, v: Array, path_ahead: Array | None, discs: list[Disc], own_radius: float,
     vmax: float, amax: float, horizon_s: float, dt: float = 0.1, cap: float = math.inf,
 ) -> float:
     """Smallest predicted gap if the robot goes on along its path (without one, brakes)."""
-    steps = max(round(horizon_s / dt), 1)
-    path = p[None] if path_ahead is None or len(path_ahead) == 0 else path_ahead
-    traj = rollout_path(p, v, path, vmax, amax, dt, steps, cap)[None]
-    return float(min_gap(traj, discs, own_radius, dt)[0])
+    traj = going_on(p, v, path_ahead, vmax, amax, horizon_s, dt, cap)
+    return float(min_gap(traj[None], discs, own_radius, dt)[0])
 
 
 @dataclass(frozen=True)
