@@ -35,11 +35,6 @@ def stopping_distance(v: float, a_max: float) -> float:
     return v * v / (2.0 * a_max)
 
 
-def _clip_norm(v: Array, limit: float) -> Array:
-    n = float(np.hypot(v[0], v[1]))
-    return v if n <= limit or n == 0.0 else np.asarray(v * (limit / n), dtype=float)
-
-
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -89,15 +84,26 @@ class HolonomicRobot:
 
     def step(self, dt: float, v_cmd: Sequence[float] | Array) -> None:
         """Advance ``dt`` seconds towards the commanded velocity ``v_cmd`` (m/s)."""
-        cmd = _clip_norm(np.asarray(v_cmd, dtype=float), self.max_speed)
-        old = self.velocity
-        new = old + _clip_norm(cmd - old, self.max_accel * dt)
-        mean = (old + new) / 2.0
-        self.x += float(mean[0]) * dt
-        self.y += float(mean[1]) * dt
-        self.vx, self.vy = float(new[0]), float(new[1])
-        if math.hypot(self.vx, self.vy) > 1e-6:
-            turn = _wrap(math.atan2(self.vy, self.vx) - self.theta)
+        self.step_xy(dt, float(v_cmd[0]), float(v_cmd[1]))
+
+    def step_xy(self, dt: float, cx: float, cy: float) -> None:
+        """:meth:`step` with the command as two floats (no arrays: the path rollout
+        steps a copy of the robot tens of times a tick)."""
+        n = math.hypot(cx, cy)
+        if n > self.max_speed:
+            cx, cy = cx * (self.max_speed / n), cy * (self.max_speed / n)
+        ox, oy = self.vx, self.vy
+        dx, dy = cx - ox, cy - oy
+        n = math.hypot(dx, dy)
+        limit = self.max_accel * dt
+        if n > limit:
+            dx, dy = dx * (limit / n), dy * (limit / n)
+        nx, ny = ox + dx, oy + dy
+        self.x += (ox + nx) / 2.0 * dt
+        self.y += (oy + ny) / 2.0 * dt
+        self.vx, self.vy = nx, ny
+        if math.hypot(nx, ny) > 1e-6:
+            turn = _wrap(math.atan2(ny, nx) - self.theta)
             limit = self.max_yaw_rate * dt
             self.theta = _wrap(self.theta + max(-limit, min(limit, turn)))
 
@@ -159,10 +165,15 @@ class PathFollower:
         cos_phi = np.clip(np.sum(self.units[:-1] * self.units[1:], axis=1), -1.0, 1.0)
         chord = np.sqrt(2.0 * (1.0 - cos_phi))
         self._turn = np.concatenate([[0.0], chord, [np.inf]])
+        # the same as plain floats, for the per-tick command
+        self._xy: list[tuple[float, float]] = [(float(x), float(y)) for x, y in pts]
+        self._u: list[tuple[float, float]] = [(float(x), float(y)) for x, y in self.units]
+        self._len: list[float] = self.lengths.tolist()
+        self._cum: list[float] = self.cumulative.tolist()
         #: Index of the segment being followed: ``path[segment] -> path[segment + 1]``.
         self.segment = 0
         self.braking = False
-        self._corner_cache: tuple[float, Array] | None = None
+        self._corner_cache: tuple[float, Array, list[float]] | None = None
 
     @property
     def goal(self) -> Array:
@@ -184,54 +195,66 @@ class PathFollower:
 
     def corner_speed(self, a: float) -> Array:
         """Speed limit (m/s) at every vertex for a planning deceleration ``a`` (m/s²)."""
+        return self._corners(a)[1]
+
+    def _corners(self, a: float) -> tuple[float, Array, list[float]]:
         cached = self._corner_cache
         if cached is None or cached[0] != a:
             tol = self.options.corner_tolerance_m
             with np.errstate(divide="ignore"):
-                cached = (a, np.asarray(np.sqrt(2.0 * a * tol) / self._turn, dtype=float))
+                limits = np.asarray(np.sqrt(2.0 * a * tol) / self._turn, dtype=float)
+            cached = (a, limits, limits.tolist())
             self._corner_cache = cached
-        return cached[1]
+        return cached
 
     def command(self, robot: HolonomicRobot, dt: float) -> Array:
         """The velocity (m/s, world frame) to command for the next ``dt`` seconds."""
+        return np.array(self.command_xy(robot, dt))
+
+    def command_xy(self, robot: HolonomicRobot, dt: float) -> tuple[float, float]:
+        """:meth:`command` as two floats."""
         if self.braking or self.done(robot):
-            return np.zeros(2)
-        p = robot.position
+            return 0.0, 0.0
+        px, py = robot.x, robot.y
         opts = self.options
-        last = len(self.lengths) - 1
-        switch = max(opts.corner_tolerance_m, robot.speed * dt)
+        pts, units, lengths = self._xy, self._u, self._len
+        last = len(lengths) - 1
+        v0 = math.hypot(robot.vx, robot.vy)
+        switch = max(opts.corner_tolerance_m, v0 * dt)
         while self.segment < last:
             k = self.segment
-            t = float(np.dot(p - self.path[k], self.units[k])) / self.lengths[k]
-            nxt = self.path[k + 1]
-            if t < 1.0 and math.hypot(nxt[0] - p[0], nxt[1] - p[1]) > switch:
+            (ax, ay), (ux, uy) = pts[k], units[k]
+            t = ((px - ax) * ux + (py - ay) * uy) / lengths[k]
+            nx, ny = pts[k + 1]
+            if t < 1.0 and math.hypot(nx - px, ny - py) > switch:
                 break
             self.segment += 1
         k = self.segment
-        a, u, seg_len = self.path[k], self.units[k], self.lengths[k]
-        along = min(max(float(np.dot(p - a, u)), 0.0), seg_len)
-        carrot = a + u * min(along + opts.lookahead_m, seg_len)
-        heading = carrot - p
-        norm = math.hypot(heading[0], heading[1])
+        (ax, ay), (ux, uy), seg_len = pts[k], units[k], lengths[k]
+        along = min(max((px - ax) * ux + (py - ay) * uy, 0.0), seg_len)
+        reach = min(along + opts.lookahead_m, seg_len)
+        hx, hy = ax + ux * reach - px, ay + uy * reach - py
+        norm = math.hypot(hx, hy)
         if norm < 1e-9:
             if k == last:
-                return np.zeros(2)
-            heading, norm = u, 1.0
+                return 0.0, 0.0
+            hx, hy, norm = ux, uy, 1.0
         # the vertices ahead: distances from the robot and speed limits
-        nxt = self.path[k + 1]
-        dist = math.hypot(nxt[0] - p[0], nxt[1] - p[1]) + (
-            self.cumulative[k + 1 :] - self.cumulative[k + 1]
-        )
+        nx, ny = pts[k + 1]
+        first = math.hypot(nx - px, ny - py)
+        cum = self._cum
         a_plan = opts.accel_fraction * robot.max_accel
-        limits = self.corner_speed(a_plan)[k + 1 :]
-        v0 = robot.speed
+        limits = self._corners(a_plan)[2]
         # no more than the robot can reach this tick, so the acceleration it has
         # goes to turning onto the path rather than to speeding up across it
         speed = min(robot.max_speed, v0 + a_plan * dt)
         horizon = stopping_distance(robot.max_speed, a_plan) + robot.max_speed * dt
-        for d, v_end in zip(dist, limits, strict=True):
+        for j in range(k + 1, len(pts)):
+            d = first + (cum[j] - cum[k + 1])
             if d > horizon:
                 break  # a vertex farther than a full-speed stop cannot limit the speed
+            v_end = limits[j]
             if v_end < speed:
-                speed = min(speed, _reach_speed(v0, float(d), float(v_end), a_plan, dt))
-        return np.asarray(heading / norm * max(speed, 0.0), dtype=float)
+                speed = min(speed, _reach_speed(v0, d, v_end, a_plan, dt))
+        speed = max(speed, 0.0)
+        return hx / norm * speed, hy / norm * speed

@@ -288,11 +288,14 @@ def rollout_path(
     follower = PathFollower(np.vstack([p[None], path]))
     out = np.empty((steps, 2))
     for k in range(steps):
-        cmd = follower.command(robot, dt)
-        n = math.hypot(float(cmd[0]), float(cmd[1]))
+        cx, cy = follower.command_xy(robot, dt)
+        n = math.hypot(cx, cy)
         if n > cap:
-            cmd = cmd * (cap / n)
-        robot.step(dt, cmd)
+            cx, cy = cx * (cap / n), cy * (cap / n)
+        if n == 0.0 and robot.vx == 0.0 and robot.vy == 0.0:
+            out[k:] = (robot.x, robot.y)  # stopped for good
+            break
+        robot.step_xy(dt, cx, cy)
         out[k] = (robot.x, robot.y)
     return out
 
