@@ -168,6 +168,10 @@ class Other:
     priority: int = 0
 
 
+#: another robot's path ahead, and how far its farthest vertex lies from that robot
+_Ahead = tuple[LineString, float]
+
+
 def _standing(o: Other) -> Other:
     """A robot not heard from lately, as a still disc where it was last seen (no path)."""
     pose = o.pose.model_copy(update={"vx": 0.0, "vy": 0.0, "state": "idle"})
@@ -220,6 +224,8 @@ class RobotAgent:
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
+        # another robot's path ahead per horizon, with the pose and path it was made of
+        self._ahead_memo: dict[tuple[str, float], tuple[Pose, object, _Ahead | None]] = {}
         #: robots whose liveliness token went away (lost), until they announce themselves again
         self.gone: set[str] = set()
         self.lock = threading.Lock()
@@ -628,7 +634,11 @@ class RobotAgent:
         ]
         scene = self.truth.scene(t, others if others else None)
         pose = (self.robot.x, self.robot.y, self.robot.theta)
-        sweep = self.sensors.sweep(pose, scene)
+        discs = [(x, y, r + 0.1) for x, y, r in others]
+        # and what the sensors would read if the world were the robot's own map
+        expected = self._map_scene().with_discs(discs if discs else None)
+        sweep, expect = self.sensors.sweep_expecting(pose, scene, expected)
+        assert expect is not None
         self.sight_speed = self._speed_within_sight(sweep)
         if self.clock.now_s() - self._last_scan_pub >= 1.0 / self.opts.scan_publish_hz:
             self._last_scan_pub = self.clock.now_s()
@@ -636,13 +646,12 @@ class RobotAgent:
         if self._map_changed:
             self._map_changed = False
             self.estimator.set_known([self.map_geometry(), *self.sensed])
-        discs = [(x, y, r + 0.1) for x, y, r in others]
         hits = sweep.hits()
         # a return the map explains, but nearer than the map (and the other robots)
         # would give along that sensor, is something in front of it: fresh too
         by_map, by_robots = self.estimator.explained_by(hits, discs if discs else None)
         new = ~(by_map | by_robots)
-        new |= self._nearer_than_map(sweep, pose, discs)
+        new |= self._nearer_than_map(sweep, expect)
         fresh = hits.points[new]
         lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
         cones = Cones.from_sweep(sweep)
@@ -738,15 +747,19 @@ class RobotAgent:
 
     def robot_conflict(self) -> tuple[str, bool] | None:
         """The robot we must hold for, and whether it physically blocks our path ahead."""
-        ahead = self.ahead(self.lookahead())
+        reach = self.lookahead()
+        ahead = self.ahead(reach)
         if ahead is None:
             return None
         mine = self.my_priority()
+        x, y = self.robot.x, self.robot.y
         for rid, o in self.live_others():
             gap = self.radius + o.pose.radius + self.opts.robot_margin
-            disc = Point(o.pose.x, o.pose.y)
-            here = Point(self.robot.x, self.robot.y)
-            if ahead.distance(disc) < gap and disc.distance(here) > 1e-9:
+            # every point of ``ahead`` lies within ``reach`` of this robot: farther off,
+            # neither the other robot nor (past its path's extent) its path can be near
+            far = math.hypot(o.pose.x - x, o.pose.y - y)
+            near = far <= reach + gap and far > 1e-9
+            if near and ahead.distance(Point(o.pose.x, o.pose.y)) < gap:
                 return rid, True
             driving = o.pose.state in ("moving", "planning", "replanning") or (
                 # holding short of a moving object's way, or dodging one: still driving
@@ -754,23 +767,41 @@ class RobotAgent:
             )
             if _priority_key(o.priority, rid) <= mine or not driving:
                 continue
-            theirs = _path_ahead(o, o.pose, self.opts.horizon_s)
-            if theirs is not None and ahead.distance(theirs) < gap:
+            theirs = self._their_path_ahead(rid, o, self.opts.horizon_s)
+            if theirs is not None and far <= reach + theirs[1] + gap \
+                    and ahead.distance(theirs[0]) < gap:
                 return rid, False
         return None
 
     def in_the_way_of(self) -> tuple[str, BaseGeometry] | None:
         """A higher-priority robot whose path over the horizon passes through our disc."""
-        me = Point(self.robot.x, self.robot.y)
+        x, y = self.robot.x, self.robot.y
         mine = self.my_priority()
         for rid, o in self.live_others():
             if _priority_key(o.priority, rid) <= mine or o.pose.state != "moving":
                 continue
-            theirs = _path_ahead(o, o.pose, self.opts.horizon_s + 2.0)
+            theirs = self._their_path_ahead(rid, o, self.opts.horizon_s + 2.0)
             gap = self.radius + o.pose.radius + self.opts.robot_margin
-            if theirs is not None and theirs.distance(me) < gap:
-                return rid, theirs.buffer(gap)
+            if theirs is None or math.hypot(o.pose.x - x, o.pose.y - y) > theirs[1] + gap:
+                continue
+            if theirs[0].distance(Point(x, y)) < gap:
+                return rid, theirs[0].buffer(gap)
         return None
+
+    def _their_path_ahead(self, rid: str, o: Other, horizon_s: float) -> _Ahead | None:
+        """:func:`_path_ahead` of another robot, and how far from it the farthest vertex
+        lies; kept until its next pose or path (asked for several times a tick)."""
+        key = (rid, horizon_s)
+        memo = self._ahead_memo.get(key)
+        if memo is not None and memo[0] is o.pose and memo[1] is o.path:
+            return memo[2]
+        line = _path_ahead(o, o.pose, horizon_s)
+        out = None
+        if line is not None:
+            xy = shapely.get_coordinates(line)
+            out = (line, float(np.hypot(xy[:, 0] - o.pose.x, xy[:, 1] - o.pose.y).max()))
+        self._ahead_memo[key] = (o.pose, o.path, out)
+        return out
 
     def step_aside(self, corridor: BaseGeometry) -> bool:
         """Move to the nearest free spot outside ``corridor`` (a temporary path)."""
@@ -1051,22 +1082,19 @@ class RobotAgent:
         return self._scene_cache[1]
 
     def _nearer_than_map(
-        self, sweep: Sweep, pose: tuple[float, float, float],
-        discs: list[tuple[float, float, float]],
+        self, sweep: Sweep, expect: tuple[Array, Array]
     ) -> npt.NDArray[np.bool_]:
         """For each return of ``sweep`` (in ``sweep.hits()`` order): is it clearly nearer
         than the robot's own map (its obstacles, the walls, the other robots) would
-        make that sensor read? A sonar cone's arc reaching a shelf says nothing of
-        an object in front of the shelf; its range does."""
-        scene = self._map_scene().with_discs(discs if discs else None)
+        make that sensor read (``expect``: the ultrasonic and infrared readings against
+        the map)? A sonar cone's arc reaching a shelf says nothing of an object in
+        front of the shelf; its range does."""
         out = []
-        for scan, ring in ((sweep.ultrasonic, self.sensors.ultrasonic),
-                           (sweep.infrared, self.sensors.infrared)):
-            expect = ring.measure(pose, scene, None).ranges
+        for scan, expected in zip((sweep.ultrasonic, sweep.infrared), expect, strict=True):
             ok = np.isfinite(scan.ranges)
             r = scan.ranges[ok]
             tol = 0.3 + 3.0 * scan.noise_frac * r
-            out.append(r < expect[ok] - tol)
+            out.append(r < expected[ok] - tol)
         return np.concatenate(out)
 
     def _speed_within_sight(self, sweep: Sweep) -> float:
@@ -1250,6 +1278,9 @@ class RobotAgent:
         if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
             return []
         dashes = self.lanes.dash_array(self.opts.lane_dash_m, self.lane_gap_m())
+        return list(dashes[self._lane_dashes_kept(dashes)])
+
+    def _lane_dashes_kept(self, dashes: npt.NDArray[np.object_]) -> npt.NDArray[np.bool_]:
         ends = [Point(self.robot.x, self.robot.y)]
         if self.mission is not None:
             ends.append(Point(*self.mission.goal))
@@ -1257,7 +1288,7 @@ class RobotAgent:
         keep = np.ones(len(dashes), dtype=bool)
         for e in ends:
             keep &= shapely.distance(dashes, e) >= room
-        return list(dashes[keep])
+        return keep
 
     def _keep_to_lane_crossings(self, t: float, discs: list[Disc]) -> None:
         """Remember where the moving objects whose motion is sure drive (their lanes);
@@ -1268,13 +1299,17 @@ class RobotAgent:
         for d in discs:
             if d.sure:
                 self.lanes.add(d.x, d.y, d.vx, d.vy, d.radius)
-        if t - self._last_lane_plan < 2.0:
+        if t - self._last_lane_plan < 2.0 or len(self.lanes) == 0:
             return
-        lanes = self.lane_keep_out()
-        if not lanes:
+        dashes = self.lanes.dash_array(self.opts.lane_dash_m, self.lane_gap_m())
+        if len(dashes) == 0:
             return
         ahead = self.ahead(self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead())
-        if ahead is None or not shapely.intersects(ahead, np.asarray(lanes, dtype=object)).any():
+        if ahead is None:
+            return
+        # the dashes it runs into, less those of lane_keep_out's exceptions
+        hit = np.asarray(shapely.intersects(ahead, dashes), dtype=bool)
+        if not hit.any() or not (hit & self._lane_dashes_kept(dashes)).any():
             return
         self._last_lane_plan = t
         self.plan("the path runs along a moving object's lane", lanes_only=True,

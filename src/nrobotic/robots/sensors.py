@@ -26,6 +26,7 @@ Conventions (metres, radians, world frame unless said otherwise):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,11 +47,18 @@ def cast_rays(origins: Array, directions: Array, scene: Scene) -> Array:
     ``origins`` and ``directions`` are ``(R, 2)``; directions must be unit
     vectors. A ray starting inside a circle returns 0.
     """
+    return cast_rays_each(origins, directions, [scene])[0]
+
+
+def cast_rays_each(origins: Array, directions: Array, scenes: Sequence[Scene]) -> list[Array]:
+    """:func:`cast_rays` against each of ``scenes`` (one pass over all of them)."""
     o = np.asarray(origins, dtype=float).reshape(-1, 2)
     d = np.asarray(directions, dtype=float).reshape(-1, 2)
-    best = np.full(len(o), np.inf)
-    if len(scene.edges):
-        p, e = scene.starts, scene.deltas
+    best = [np.full(len(o), np.inf) for _ in scenes]
+    starts = [sc.starts for sc in scenes]
+    if sum(len(x) for x in starts):
+        p = np.vstack(starts)
+        e = np.vstack([sc.deltas for sc in scenes])
         ox, oy = o[:, 0:1], o[:, 1:2]
         dx, dy = d[:, 0:1], d[:, 1:2]
         wx = p[None, :, 0] - ox  # (R, E): edge start relative to the ray origin
@@ -61,9 +69,10 @@ def cast_rays(origins: Array, directions: Array, scene: Scene) -> Array:
             s = (wx * ey - wy * ex) / denom  # distance along the ray
             u = (wx * dy - wy * dx) / denom  # parameter along the edge
         hit = (s >= 0) & (u >= -_EDGE_EPS) & (u <= 1 + _EDGE_EPS)
-        best = np.where(hit, s, np.inf).min(axis=1)
-    if len(scene.circles):
-        c = scene.circles
+        _split_min(np.where(hit, s, np.inf), [len(x) for x in starts], best)
+    circles = [sc.circles for sc in scenes]
+    if sum(len(x) for x in circles):
+        c = np.vstack(circles)
         ocx = o[:, 0:1] - c[None, :, 0]
         ocy = o[:, 1:2] - c[None, :, 1]
         b = d[:, 0:1] * ocx + d[:, 1:2] * ocy
@@ -72,8 +81,18 @@ def cast_rays(origins: Array, directions: Array, scene: Scene) -> Array:
         with np.errstate(invalid="ignore"):
             near = -b - np.sqrt(disc)
         s_c = np.where(q <= 0, 0.0, np.where((disc >= 0) & (near >= 0), near, np.inf))
-        best = np.minimum(best, s_c.min(axis=1))
-    return np.asarray(best, dtype=float)
+        _split_min(s_c, [len(x) for x in circles], best)
+    return best
+
+
+def _split_min(values: Array, counts: list[int], best: list[Array]) -> None:
+    """Lower each ``best[i]`` ``(S,)`` to the row minimum of its ``counts[i]`` columns of
+    ``values`` ``(S, sum(counts))``."""
+    start = 0
+    for i, n in enumerate(counts):
+        if n:
+            best[i] = np.minimum(best[i], values[:, start:start + n].min(axis=1))
+        start += n
 
 
 def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> Array:
@@ -87,22 +106,30 @@ def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> 
     from the apex; of a disc, see :func:`nearest_on_discs`. An apex inside a circle
     gives 0.
     """
+    return cast_cones_each(origins, axes, half_angle, [scene])[0]
+
+
+def cast_cones_each(
+    origins: Array, axes: Array, half_angle: float, scenes: Sequence[Scene]
+) -> list[Array]:
+    """:func:`cast_cones` against each of ``scenes`` (one pass over all of them)."""
     o = np.asarray(origins, dtype=float).reshape(-1, 2)
     a = np.asarray(axes, dtype=float).reshape(-1, 2)
     cos_h, sin_h = math.cos(half_angle), math.sin(half_angle)
-    # the cone's two edges, as unit directions (S, 2)
-    sides = [np.column_stack([cos_h * a[:, 0] - s * a[:, 1], s * a[:, 0] + cos_h * a[:, 1]])
-             for s in (sin_h, -sin_h)]
-    best = np.full(len(o), np.inf)
+    best = [np.full(len(o), np.inf) for _ in scenes]
 
     def within(vx: Array, vy: Array) -> Array:
         """Points relative to the apex (S, N) inside the cone."""
         along = vx * a[:, 0:1] + vy * a[:, 1:2]
         return np.asarray(along >= np.hypot(vx, vy) * cos_h - 1e-12)
 
-    if len(scene.edges):
-        p0 = scene.starts[None, :, :] - o[:, None, :]  # (S, E, 2)
-        e = scene.deltas[None, :, :]
+    starts = [sc.starts for sc in scenes]
+    if sum(len(x) for x in starts):
+        # the cone's two edges, as unit directions (S, 2)
+        sides = [np.column_stack([cos_h * a[:, 0] - s * a[:, 1], s * a[:, 0] + cos_h * a[:, 1]])
+                 for s in (sin_h, -sin_h)]
+        p0 = np.vstack(starts)[None, :, :] - o[:, None, :]  # (S, E, 2)
+        e = np.vstack([sc.deltas for sc in scenes])[None, :, :]
         p1 = p0 + e
         cand = []
         for q in (p0, p1):
@@ -122,13 +149,14 @@ def cast_cones(origins: Array, axes: Array, half_angle: float, scene: Scene) -> 
                 w = (p0[..., 0] * by - p0[..., 1] * bx) / denom
             hit = (t >= 0) & (w >= -_EDGE_EPS) & (w <= 1 + _EDGE_EPS)
             cand.append(np.where(hit, t, np.inf))
-        best = np.min(np.stack([c.min(axis=1) for c in cand]), axis=0)
-    if len(scene.circles):
-        c = scene.circles
+        _split_min(np.min(np.stack(cand), axis=0), [len(x) for x in starts], best)
+    circles = [sc.circles for sc in scenes]
+    if sum(len(x) for x in circles):
+        c = np.vstack(circles)
         rel = c[:, None, :2] - o[None, :, :]  # (C, S, 2)
         near = nearest_on_discs(rel, c[:, 2:3], a, half_angle)
-        best = np.minimum(best, near.min(axis=0))
-    return np.asarray(best, dtype=float)
+        _split_min(near.T, [len(x) for x in circles], best)
+    return best
 
 
 def nearest_on_discs(
@@ -337,38 +365,54 @@ class _RangeSensors:
 
         Without ``rng`` the readings are exact (no noise).
         """
+        return self.measure_each(pose, [scene], rng)[0]
+
+    def measure_each(
+        self,
+        pose: tuple[float, float, float],
+        scenes: Sequence[Scene],
+        rng: np.random.Generator | None = None,
+    ) -> tuple[Scan, list[Array]]:
+        """:meth:`measure` against ``scenes[0]``, and the exact readings (no noise) the
+        sensors would give against each further scene (one cast for them all)."""
         x, y, theta = pose
         central = theta + self.bearings
-        origins = np.array([x, y]) + self.mount_radius * _unit(central)
-        rays = (central[:, None] + self.spread[None, :]).reshape(-1)
+        units = _unit(central)
+        origins = np.array([x, y]) + self.mount_radius * units
         n = len(self.spread)
         opts = self.options
         # nothing farther than the range from the rim counts: cast against what is near
-        near = scene.near(x, y, opts.max_range + self.mount_radius + 1e-6)
+        reach = opts.max_range + self.mount_radius + 1e-6
+        near = [sc.near(x, y, reach) for sc in scenes]
         if self.exact and self.half_angle > 0:
-            true = cast_cones(origins, _unit(central), self.half_angle, near)
+            trues = cast_cones_each(origins, units, self.half_angle, near)
         else:
-            true = cast_rays(np.repeat(origins, n, axis=0), _unit(rays), near)
-            true = true.reshape(-1, n).min(axis=1)
-        ranges = true.copy()
-        seen = true <= opts.max_range
-        if rng is not None and opts.noise_frac > 0:
-            noise = rng.standard_normal(len(true))
-            ranges[seen] = true[seen] * (1.0 + opts.noise_frac * noise[seen])
-        ranges[seen] = np.clip(ranges[seen], opts.min_range, opts.max_range)
-        ranges[~seen] = np.inf
-        return Scan(
+            rays = (central[:, None] + self.spread[None, :]).reshape(-1)
+            cast = cast_rays_each(np.repeat(origins, n, axis=0), _unit(rays), near)
+            trues = [c.reshape(-1, n).min(axis=1) for c in cast]
+        out = []
+        for i, true in enumerate(trues):
+            ranges = true.copy()
+            seen = true <= opts.max_range
+            if i == 0 and rng is not None and opts.noise_frac > 0:
+                noise = rng.standard_normal(len(true))
+                ranges[seen] = true[seen] * (1.0 + opts.noise_frac * noise[seen])
+            ranges[seen] = np.clip(ranges[seen], opts.min_range, opts.max_range)
+            ranges[~seen] = np.inf
+            out.append(ranges)
+        scan = Scan(
             sensor=self.name,
             bearings=self.bearings.copy(),
-            ranges=ranges,
+            ranges=out[0],
             origins=origins,
-            directions=_unit(central),
+            directions=units,
             half_angle=self.half_angle,
             noise_frac=opts.noise_frac,
             min_range=opts.min_range,
             max_range=opts.max_range,
             mount_radius=self.mount_radius,
         )
+        return scan, out[1:]
 
 
 class UltrasonicRing(_RangeSensors):
@@ -435,10 +479,18 @@ class SensorSuite:
 
     def sweep(self, pose: tuple[float, float, float], scene: Scene) -> Sweep:
         """Read every sensor at ``pose`` against ``scene``."""
+        return self.sweep_expecting(pose, scene, None)[0]
+
+    def sweep_expecting(
+        self, pose: tuple[float, float, float], scene: Scene, expected: Scene | None
+    ) -> tuple[Sweep, tuple[Array, Array] | None]:
+        """:meth:`sweep`, and the exact readings (ultrasonic, infrared) the sensors would
+        give if the world were ``expected`` (a map of it, say)."""
         rng = self.rng if self.noise else None
-        return Sweep(
-            pose, self.ultrasonic.measure(pose, scene, rng), self.infrared.measure(pose, scene, rng)
-        )
+        scenes = [scene] if expected is None else [scene, expected]
+        us, us_exp = self.ultrasonic.measure_each(pose, scenes, rng)
+        ir, ir_exp = self.infrared.measure_each(pose, scenes, rng)
+        return Sweep(pose, us, ir), None if expected is None else (us_exp[0], ir_exp[0])
 
     def detect(self, pose: tuple[float, float, float], scene: Scene) -> Hits:
         """The hit points of one full sweep at ``pose``, world frame."""
