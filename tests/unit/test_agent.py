@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -194,7 +195,7 @@ def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
         boxes = [box(8.0, 9.2, 9.9, 10.8), box(9.9 + 2 * r + 1e-7, 9.2, 13.0, 10.8)]
         world = World((0.0, 0.0, 30.0, 20.0), boxes, r)
         assert not world.points_free(agent.position[None])[0]
-        start = agent._free_start(world)
+        start = agent._free_start(world, agent.position)
         assert start is not None and world.points_free(start[None])[0]
         assert min(b.distance(Point(*start)) for b in boxes) >= r
     finally:
@@ -208,20 +209,19 @@ def test_a_plan_on_the_move_that_fails_is_made_again_once_stopped() -> None:
     sim = Sim(load_scenario(SCENARIOS / "fig10_unknown.json"))
     (agent,) = sim.agents
     agent.opts = agent.opts.model_copy(update={"plan_time_limit_s": 0.3})
-    plan = agent.plan
+    solve = agent._solve
     failed_on_the_move: list[float] = []
     speeds_at_full_plans: list[float] = []
 
-    def plan_failing_on_the_move(reason: str, trigger_ns: int | None = None,
-                                 on_the_move: bool = False, **kw: object) -> bool:
-        if on_the_move:
+    def solve_failing_on_the_move(job: Any) -> Any:
+        if job.on_the_move:
             failed_on_the_move.append(agent.sim_s())
-            return False
+            return None
         if failed_on_the_move:
             speeds_at_full_plans.append(agent.robot.speed)
-        return plan(reason, trigger_ns, on_the_move=False, **kw)  # type: ignore[arg-type]
+        return solve(job)
 
-    agent.plan = plan_failing_on_the_move  # type: ignore[method-assign]
+    agent._solve = solve_failing_on_the_move  # type: ignore[method-assign]
     summary = sim.run(400)
     (r1,) = summary["robots"]  # type: ignore[misc]
     assert failed_on_the_move, "no plan was made on the move"
@@ -346,4 +346,66 @@ def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> No
         assert out is not None and out.kind != "none" and out.target is not None
         assert pallet.distance(Point(*out.target)) >= agent.radius - 1e-9
     finally:
+        sim.close()
+
+
+def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
+    """While an on-the-move plan runs on the planner thread the robot goes on along its
+    path (or brakes, if the plan is to hold it); the path found is adopted at the next
+    tick after, from where the robot is then, not from where planning began."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from shapely.geometry import box
+
+    sim = Sim(parse_scenario({
+        "name": "thread", "bounds": [0, 0, 60, 20],
+        "robots": [{"id": "r", "start": [5, 10], "radius": 0.5, "max_speed": 2.0}],
+        "missions": [{"robot": "r", "goal": [55, 10]}],
+    }))
+    (agent,) = sim.agents
+    pool = ThreadPoolExecutor(1)
+    agent._planner_pool = pool
+    release = threading.Event()
+    solve = agent._solve
+
+    def slow_solve(job: Any) -> Any:
+        release.wait(10.0)
+        return solve(job)
+
+    agent._solve = slow_solve  # type: ignore[method-assign]
+    try:
+        for _ in range(40):
+            sim.step()
+        assert agent.robot.speed > 0.9
+        for hold in (False, True):
+            plans, began = agent.plan_no, agent.position.copy()
+            far = [box(30, 0, 31, 3)]  # a keep-out the path need not go round
+            assert agent.plan_later("test", keep_out=None if hold else far, hold=hold)
+            assert agent.planning
+            for _ in range(10):
+                sim.step()
+            moved = float(np.linalg.norm(agent.position - began))
+            if hold:
+                assert agent.robot.speed < 0.5  # braking, not driving on the old path
+            else:
+                assert moved > 0.4 and agent.robot.speed > 0.9  # drove on at speed
+            assert agent.plan_no == plans  # nothing adopted yet
+            release.set()
+            future = agent._job.future  # type: ignore[union-attr]
+            assert future is not None
+            future.result(timeout=10.0)
+            here = agent.position.copy()
+            sim.step()
+            release.clear()
+            assert agent.plan_no == plans + 1 and not agent.planning
+            path = agent.path
+            assert path is not None
+            assert float(np.linalg.norm(path[0] - here)) < 1e-9  # from where it was then
+            assert (path[1:, 0] > here[0]).all()  # and on, not back to where it began
+            for _ in range(20):
+                sim.step()  # under way again
+    finally:
+        release.set()
+        pool.shutdown()
         sim.close()

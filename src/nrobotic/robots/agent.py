@@ -26,6 +26,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -39,7 +40,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
 
 from nrobotic.bus import Bus, Handle
-from nrobotic.config import SimClock
+from nrobotic.config import ManualClock, SimClock
 from nrobotic.keys import Keys
 from nrobotic.messages import (
     Event,
@@ -96,6 +97,10 @@ class AgentOptions(BaseModel):
     scan_publish_hz: float = Field(default=5.0, gt=0, description="scans published per second")
     planner: str = "gsa"
     plan_time_limit_s: float = Field(default=2.0, gt=0, description="planner budget, wall s")
+    background_plans: bool = Field(
+        default=True, description="make on-the-move plans on a planner thread while the "
+        "control loop goes on (with a manual clock they are made inline all the same)",
+    )
     reactive_plan_s: float = Field(
         default=0.25, gt=0,
         description="planner budget while on the move (round a moving object's way, back "
@@ -168,6 +173,45 @@ class Other:
     priority: int = 0
 
 
+class _InlineExecutor:
+    """``ThreadPoolExecutor``'s ``submit`` and ``shutdown`` that run the call at once."""
+
+    def submit(
+        self, fn: Callable[[_PlanJob], _Found | None], job: _PlanJob
+    ) -> Future[_Found | None]:
+        done: Future[_Found | None] = Future()
+        done.set_result(fn(job))
+        return done
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        pass
+
+
+#: a plan found: its path, the world it is free in, the planner's name, planning ms
+_Found = tuple[Array, World, str, float]
+
+
+@dataclass
+class _PlanJob:
+    """A plan to make, with everything it needs taken when it was asked for."""
+
+    reason: str
+    trigger_ns: int
+    tentative: bool
+    on_the_move: bool
+    attempts: list[tuple[float, list[BaseGeometry]]]
+    map_msg: MapMsg
+    sensed: list[Polygon]
+    start: Array
+    goal: Array
+    budget: float
+    mission_id: str
+    plan_no: int
+    hold: bool = False
+    failure: str | None = None
+    future: Future[_Found | None] | None = None
+
+
 #: another robot's path ahead, and how far its farthest vertex lies from that robot
 _Ahead = tuple[LineString, float]
 
@@ -224,6 +268,15 @@ class RobotAgent:
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
+        # on-the-move plans (plan_later): a thread of their own, but with a manual clock
+        # (simulated time stands still while the planner runs) made at once, and
+        # adopted at the next tick all the same
+        self._planner_pool: ThreadPoolExecutor | _InlineExecutor = (
+            ThreadPoolExecutor(1, thread_name_prefix=f"planner-{self.id}")
+            if self.opts.background_plans and not isinstance(self.clock, ManualClock)
+            else _InlineExecutor()
+        )
+        self._job: _PlanJob | None = None
         # another robot's path ahead per horizon, with the pose and path it was made of
         self._ahead_memo: dict[tuple[str, float], tuple[Pose, object, _Ahead | None]] = {}
         #: robots whose liveliness token went away (lost), until they announce themselves again
@@ -298,6 +351,7 @@ class RobotAgent:
 
     def stop(self) -> None:
         self.stop_flag.set()
+        self._planner_pool.shutdown(wait=False, cancel_futures=True)
         for h in self.handles:
             h.undeclare()
         self.handles.clear()
@@ -489,15 +543,89 @@ class RobotAgent:
         A plan keeps out of the moving objects' lanes (:meth:`lane_keep_out`) if it can,
         and with ``lanes_only`` must (or nothing is adopted).
         ``on_the_move`` (a plan made while moving objects are about, or while driving):
-        the control loop waits for the planner, so its budget is ``reactive_plan_s`` of
-        simulated time (at ``--time-scale K``, a K-th of that in wall time); the
-        planner then returns the best path it has (its roadmap seeds are valid).
+        its budget is ``reactive_plan_s`` of simulated time (at ``--time-scale K``, a
+        K-th of that in wall time); the planner then returns the best path it has (its
+        roadmap seeds are valid). :meth:`plan_later` makes such a plan while the control
+        loop goes on.
         """
+        job = self._plan_job(reason, trigger_ns, keep_out, on_the_move, lanes_only)
+        return job is not None and self._finish_plan(job, self._solve(job))
+
+    def plan_later(
+        self, reason: str, trigger_ns: int | None = None,
+        keep_out: list[BaseGeometry] | None = None, lanes_only: bool = False,
+        hold: bool = False, failure: str | None = None,
+    ) -> bool:
+        """Start an on-the-move plan (:meth:`plan`) on the planner thread; the control
+        loop goes on meanwhile (braking if ``hold``) and adopts the path at the first
+        tick after it is found (:meth:`_collect_plan`); made inline (a manual clock),
+        it is adopted at once, as :meth:`plan` would. If none is found and
+        ``failure`` is given, the robot stops and plans again with the full budget
+        (and fails with ``failure`` if that finds nothing either). False if a plan is
+        running already or nothing could be started."""
+        if self._job is not None:
+            return False
+        job = self._plan_job(reason, trigger_ns, keep_out, True, lanes_only)
+        if job is None:
+            return False
+        job.hold, job.failure = hold, failure
+        job.future = self._planner_pool.submit(self._solve, job)
+        self._job = job
+        self._collect_plan()
+        return True
+
+    @property
+    def planning(self) -> bool:
+        """A plan runs on the planner thread."""
+        return self._job is not None
+
+    def _collect_plan(self) -> None:
+        """Adopt (or give up) the planner thread's plan once it is done."""
+        job = self._job
+        if job is None or job.future is None or not job.future.done():
+            return
+        self._job = None
+        found = job.future.result()
+        current = (
+            self.mission is not None and self.mission.id == job.mission_id
+            and self.plan_no == job.plan_no and not self.aside
+        )
+        if not current:
+            return  # the mission ended, or a path was adopted meanwhile
+        if found is not None:
+            found = self._from_here(found)
+        if not self._finish_plan(job, found) and job.failure is not None:
+            self._stopped_plan = (job.reason, job.trigger_ns, job.failure)
+
+    def _from_here(self, found: _Found) -> _Found | None:
+        """A path found from where the robot was when planning began, from where it is
+        now: on from the point of its first stretch nearest the robot, if the straight
+        way there is free (else None)."""
+        pts, world, planner, ms = found
+        p = self.position
+        if float(np.linalg.norm(pts[0] - p)) <= 1e-9:
+            return found
+        coords = pts.tolist()
+        head = cut(coords, 0.0, float(np.linalg.norm(pts[0] - p)) + 1.0)
+        rest = cut(coords, locate(head or coords[:1], float(p[0]), float(p[1])), math.inf)
+        if rest is None:
+            rest = [coords[-1]]
+        if len(rest) > 1 and math.hypot(rest[0][0] - p[0], rest[0][1] - p[1]) <= 1e-9:
+            rest = rest[1:]  # the robot is on the path
+        out = np.vstack([p, np.asarray(rest, dtype=float)])
+        if not world.segments_valid(out[:1], out[1:2])[0]:
+            return None
+        return out, world, planner, ms
+
+    def _plan_job(
+        self, reason: str, trigger_ns: int | None, keep_out: list[BaseGeometry] | None,
+        on_the_move: bool, lanes_only: bool,
+    ) -> _PlanJob | None:
+        """What a plan needs, taken now (the planner thread reads nothing else)."""
         assert self.mission is not None
-        self._trigger_ns = trigger_ns if trigger_ns is not None else self.clock.now_ns()
         lanes = self.lane_keep_out()
         if lanes_only and not lanes:
-            return False
+            return None
         tentative = keep_out is not None or lanes_only
         if not tentative:
             self._begin_plan(reason)
@@ -523,27 +651,47 @@ class RobotAgent:
         budget = self.opts.plan_time_limit_s
         if on_the_move or tentative:
             budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
+        return _PlanJob(
+            reason=reason,
+            trigger_ns=trigger_ns if trigger_ns is not None else self.clock.now_ns(),
+            tentative=tentative, on_the_move=on_the_move or tentative, attempts=attempts,
+            map_msg=self.map_msg,
+            sensed=list(self.sensed), start=self.position, goal=goal, budget=budget,
+            mission_id=self.mission.id, plan_no=self.plan_no,
+        )
+
+    def _solve(self, job: _PlanJob) -> _Found | None:
+        """The plan of ``job``: its path (from its start), the world it is free in, the
+        planner's name and the planning time (ms); None if no attempt finds one."""
         t0 = time.perf_counter()
-        for radius, robots in attempts:
-            world = world_from_map(self.map_msg, radius, [*self.sensed, *robots])
-            start = self._free_start(world)
+        goal = job.goal
+        for radius, robots in job.attempts:
+            world = world_from_map(job.map_msg, radius, [*job.sensed, *robots])
+            start = self._free_start(world, job.start)
             if start is None or not world.points_free(goal[None])[0]:
                 continue
             planner = make_planner(
-                self.opts.planner, seed=self.opts.seed + self.plan_no, time_limit_s=budget,
+                self.opts.planner, seed=self.opts.seed + job.plan_no, time_limit_s=job.budget,
             )
             res = planner.plan(
                 world, (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
             )
             if res.success:
                 pts = np.asarray(res.path, dtype=float)
-                if np.linalg.norm(pts[0] - self.position) > 1e-9:
-                    pts = np.vstack([self.position, pts])
-                if tentative:
-                    self._begin_plan(reason)
-                self._adopt(pts, res.planner, (time.perf_counter() - t0) * 1e3, reason)
-                return True
-        return False
+                if np.linalg.norm(pts[0] - job.start) > 1e-9:
+                    pts = np.vstack([job.start, pts])
+                return pts, world, res.planner, (time.perf_counter() - t0) * 1e3
+        return None
+
+    def _finish_plan(self, job: _PlanJob, found: _Found | None) -> bool:
+        if found is None:
+            return False
+        pts, _world, planner, ms = found
+        if job.tentative:
+            self._begin_plan(job.reason)
+        self._trigger_ns = job.trigger_ns
+        self._adopt(pts, planner, ms, job.reason)
+        return True
 
     def _begin_plan(self, reason: str) -> None:
         self.state = "planning" if self.plan_no == 0 else "replanning"
@@ -552,8 +700,7 @@ class RobotAgent:
             self.replans += 1
             self.event("replanning", reason)
 
-    def _free_start(self, world: World) -> Array | None:
-        p = self.position
+    def _free_start(self, world: World, p: Array) -> Array | None:
         if world.points_free(p[None])[0]:
             return p
         # stopped a little inside the inflated margin: start from the nearest free point,
@@ -845,6 +992,7 @@ class RobotAgent:
     def tick(self, dt: float) -> None:
         t = self.sim_s()
         self._take_missions()
+        self._collect_plan()
         if t - self._last_sense >= 1.0 / self.opts.sense_hz:
             self._last_sense = t
             self._objects = self.sense(t)
@@ -892,10 +1040,14 @@ class RobotAgent:
             # could cut a corner, so plan from here
             self._left_path = False
             off = LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3
-            if off and not self.plan("off the path after a moving object", on_the_move=True):
-                self._stopped_plan = ("off the path after a moving object", None,
-                                      "no path after getting out of a moving object's way")
+            if off and not self.plan_later(
+                "off the path after a moving object", hold=True,
+                failure="no path after getting out of a moving object's way",
+            ):
+                self._left_path = True  # another plan runs: this one after it
                 return self.brake()
+        if self._job is not None and self._job.hold:
+            return self.brake()  # a plan from here runs: no driving on the old path
         if self._stopped_plan is not None:
             # a plan on the move found nothing within its short budget: stop, then plan
             # from where the robot stands with the full budget (before failing)
@@ -916,9 +1068,14 @@ class RobotAgent:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
                 seen = self.t0_ns + int(t * 1e9)
+                failure = "goal unreachable: the sensed objects close every way"
+                if self.plan_later("more of a sensed object seen", seen, hold=True,
+                                   failure=failure):
+                    if self.planning or self._stopped_plan is not None:
+                        return self.brake()
+                    return self.follower.command(self.robot, dt)
                 if not self.plan("more of a sensed object seen", seen, on_the_move=True):
-                    self._stopped_plan = ("more of a sensed object seen", seen,
-                                          "goal unreachable: the sensed objects close every way")
+                    self._stopped_plan = ("more of a sensed object seen", seen, failure)
                     return self.brake()
                 return self.follower.command(self.robot, dt)
             if self.blocked_since is None:
@@ -1243,8 +1400,11 @@ class RobotAgent:
             self._release_way_hold()
             return None
         if t - self._last_way_plan >= 1.0:
+            # adopted at once (made inline) or at a later tick, it keeps out of the ways
             self._last_way_plan = t
-            if self.plan("a moving object's way crosses the path", keep_out=ways):
+            before = self.plan_no
+            self.plan_later("a moving object's way crosses the path", keep_out=ways)
+            if self.plan_no != before:
                 self._release_way_hold()
                 return None
         # how far along the path the first way begins
@@ -1312,8 +1472,7 @@ class RobotAgent:
         if not hit.any() or not (hit & self._lane_dashes_kept(dashes)).any():
             return
         self._last_lane_plan = t
-        self.plan("the path runs along a moving object's lane", lanes_only=True,
-                  on_the_move=True)
+        self.plan_later("the path runs along a moving object's lane", lanes_only=True)
 
     def _release_way_hold(self) -> None:
         if self._way_hold:
