@@ -16,6 +16,7 @@ from nrobotic.messages import MoversMsg, MoverTrack, encode
 from nrobotic.planner.scenario import load_scenario, parse_scenario
 from nrobotic.platform.simrun import DT, FleetSim
 from nrobotic.robots.groundtruth import GroundTruth
+from nrobotic.robots.movers import rollout_targets
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / "scenarios"
 
@@ -337,22 +338,29 @@ def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> No
         assert agent.mover_keep_out(discs=coming) is not None
         west = agent.last_escape
         assert west is not None and west.target is not None
-        # with nothing shown: away west, ending where the pallet is
-        assert west.target[0] < 11.0 and pallet.distance(Point(*west.target)) < agent.radius
+
+        def drive(target: np.ndarray) -> LineString:
+            """The way to ``target`` over 4 s, the escape's shortest horizon (from rest)."""
+            traj = rollout_targets(agent.position, np.zeros(2), target[None],
+                                   agent.spec.max_speed, agent.spec.max_accel, 0.1, 40)[0]
+            return LineString([agent.position, *traj])
+
+        # with nothing shown: away west, into the pallet
+        assert west.target[0] < 11.0 and pallet.distance(drive(west.target)) < agent.radius
         agent._escape_target = None
         agent._objects = [pallet]
         agent.mover_keep_out(discs=coming)
         out = agent.last_escape
         assert out is not None and out.kind != "none" and out.target is not None
-        assert pallet.distance(Point(*out.target)) >= agent.radius - 1e-9
+        assert pallet.distance(drive(out.target)) >= agent.radius - 1e-9
     finally:
         sim.close()
 
 
 def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
-    """While an on-the-move plan runs on the planner thread the robot goes on along its
-    path (or brakes, if the plan is to hold it); the path found is adopted at the next
-    tick after, from where the robot is then, not from where planning began."""
+    """While a tentative plan (here: keeping out of a far box) runs on the planner thread
+    the robot goes on along its path; the path found is adopted at the next tick after,
+    from where the robot is then, not from where planning began."""
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
@@ -378,18 +386,15 @@ def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
         for _ in range(40):
             sim.step()
         assert agent.robot.speed > 0.9
-        for hold in (False, True):
+        for _ in range(2):
             plans, began = agent.plan_no, agent.position.copy()
             far = [box(30, 0, 31, 3)]  # a keep-out the path need not go round
-            assert agent.plan_later("test", keep_out=None if hold else far, hold=hold)
-            assert agent.planning
+            assert agent.plan_later("test", keep_out=far)
+            assert agent.planning and not agent.plan_later("another", keep_out=far)
             for _ in range(10):
                 sim.step()
             moved = float(np.linalg.norm(agent.position - began))
-            if hold:
-                assert agent.robot.speed < 0.5  # braking, not driving on the old path
-            else:
-                assert moved > 0.4 and agent.robot.speed > 0.9  # drove on at speed
+            assert moved > 0.4 and agent.robot.speed > 0.9  # drove on at speed
             assert agent.plan_no == plans  # nothing adopted yet
             release.set()
             future = agent._job.future  # type: ignore[union-attr]
@@ -408,4 +413,46 @@ def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
     finally:
         release.set()
         pool.shutdown()
+        sim.close()
+
+
+def test_back_on_its_path_after_an_escape_the_robot_does_not_cut_the_corner_it_turned() -> None:
+    """A robot turns south at a vertex beside a shelf's corner; a moving object's
+    escape then takes it back east along the path, 0.25 m off it on the shelf's side
+    (near enough not to replan). It follows the path on from where it stands, round
+    the vertex, instead of heading for the stretch after the vertex it had turned at
+    and cutting the shelf's corner (as warehouse6 r4 did, by 4 cm)."""
+    from shapely.geometry import box
+
+    from nrobotic.robots.kinematics import PathFollower
+
+    sim = Sim(parse_scenario({
+        "name": "corner", "bounds": [0, 0, 30, 20],
+        "obstacles": [{"polygon": [[10, 0], [16, 0], [16, 10], [10, 10]]}],
+        "robots": [{"id": "r", "start": [20, 11.3], "radius": 0.8, "max_speed": 2.0}],
+        "missions": [{"robot": "r", "goal": [8.6, 2.0]}],
+    }))
+    shelf = box(10, 0, 16, 10)
+    (agent,) = sim.agents
+    try:
+        for _ in range(3):
+            sim.step()
+        path = np.array([[20.0, 11.3], [8.6, 11.3], [8.6, 2.0]])
+        agent.path = path
+        agent.follower = PathFollower(path)
+        for _ in range(400):
+            sim.step()
+            if agent.follower.segment == 1:
+                break
+        assert agent.follower.segment == 1  # it turned at the vertex
+        # an escape's end: stopped back east along the path, on the shelf's side of it
+        agent.robot.x, agent.robot.y, agent.robot.vx, agent.robot.vy = 12.0, 11.05, 0.0, 0.0
+        agent._left_path = True
+        worst = np.inf
+        for _ in range(200):
+            sim.step()
+            worst = min(worst, shelf.distance(Point(agent.robot.x, agent.robot.y)) - 0.8)
+        assert agent.robot.y < 8.0  # on its way south
+        assert worst >= 0.0, worst
+    finally:
         sim.close()

@@ -207,8 +207,6 @@ class _PlanJob:
     budget: float
     mission_id: str
     plan_no: int
-    hold: bool = False
-    failure: str | None = None
     future: Future[_Found | None] | None = None
 
 
@@ -552,23 +550,20 @@ class RobotAgent:
         return job is not None and self._finish_plan(job, self._solve(job))
 
     def plan_later(
-        self, reason: str, trigger_ns: int | None = None,
-        keep_out: list[BaseGeometry] | None = None, lanes_only: bool = False,
-        hold: bool = False, failure: str | None = None,
+        self, reason: str, keep_out: list[BaseGeometry] | None = None,
+        lanes_only: bool = False,
     ) -> bool:
-        """Start an on-the-move plan (:meth:`plan`) on the planner thread; the control
-        loop goes on meanwhile (braking if ``hold``) and adopts the path at the first
-        tick after it is found (:meth:`_collect_plan`); made inline (a manual clock),
-        it is adopted at once, as :meth:`plan` would. If none is found and
-        ``failure`` is given, the robot stops and plans again with the full budget
-        (and fails with ``failure`` if that finds nothing either). False if a plan is
-        running already or nothing could be started."""
+        """Start a tentative plan (:meth:`plan` with ``keep_out`` or ``lanes_only``: the
+        robot keeps its path unless one is found) on the planner thread. The control
+        loop goes on meanwhile and adopts the path at the first tick after it is found
+        (:meth:`_collect_plan`); made inline (a manual clock), it is adopted at once,
+        as :meth:`plan` would. False if a plan is running already or none could be
+        started."""
         if self._job is not None:
             return False
-        job = self._plan_job(reason, trigger_ns, keep_out, True, lanes_only)
+        job = self._plan_job(reason, None, keep_out, True, lanes_only)
         if job is None:
             return False
-        job.hold, job.failure = hold, failure
         job.future = self._planner_pool.submit(self._solve, job)
         self._job = job
         self._collect_plan()
@@ -594,8 +589,7 @@ class RobotAgent:
             return  # the mission ended, or a path was adopted meanwhile
         if found is not None:
             found = self._from_here(found)
-        if not self._finish_plan(job, found) and job.failure is not None:
-            self._stopped_plan = (job.reason, job.trigger_ns, job.failure)
+        self._finish_plan(job, found)
 
     def _from_here(self, found: _Found) -> _Found | None:
         """A path found from where the robot was when planning began, from where it is
@@ -1040,14 +1034,12 @@ class RobotAgent:
             # could cut a corner, so plan from here
             self._left_path = False
             off = LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3
-            if off and not self.plan_later(
-                "off the path after a moving object", hold=True,
-                failure="no path after getting out of a moving object's way",
-            ):
-                self._left_path = True  # another plan runs: this one after it
+            if not off:
+                self._rejoin_path()
+            elif not self.plan("off the path after a moving object", on_the_move=True):
+                self._stopped_plan = ("off the path after a moving object", None,
+                                      "no path after getting out of a moving object's way")
                 return self.brake()
-        if self._job is not None and self._job.hold:
-            return self.brake()  # a plan from here runs: no driving on the old path
         if self._stopped_plan is not None:
             # a plan on the move found nothing within its short budget: stop, then plan
             # from where the robot stands with the full budget (before failing)
@@ -1068,14 +1060,9 @@ class RobotAgent:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
                 seen = self.t0_ns + int(t * 1e9)
-                failure = "goal unreachable: the sensed objects close every way"
-                if self.plan_later("more of a sensed object seen", seen, hold=True,
-                                   failure=failure):
-                    if self.planning or self._stopped_plan is not None:
-                        return self.brake()
-                    return self.follower.command(self.robot, dt)
                 if not self.plan("more of a sensed object seen", seen, on_the_move=True):
-                    self._stopped_plan = ("more of a sensed object seen", seen, failure)
+                    self._stopped_plan = ("more of a sensed object seen", seen,
+                                          "goal unreachable: the sensed objects close every way")
                     return self.brake()
                 return self.follower.command(self.robot, dt)
             if self.blocked_since is None:
@@ -1138,6 +1125,15 @@ class RobotAgent:
                 self.hold_since = None
                 self.state = "moving"
         return self._capped(self.follower.command(self.robot, dt), stop_at)
+
+    def _rejoin_path(self) -> None:
+        """Follow the path on from its point nearest the robot. Out of a moving object's
+        way the robot can stand back along its path, behind a vertex the follower had
+        already turned at; heading for the stretch after that vertex, it would cut the
+        corner there (warehouse6: the corner of a shelf, by 4 cm)."""
+        rest = self._rest()
+        if rest is not None:
+            self.follower = PathFollower(np.vstack([self.position, np.asarray(rest)]))
 
     def path_speed_cap(self, stop_at: float | None) -> float:
         """The speed along the path: what the sonar sees ahead allows
