@@ -16,7 +16,9 @@ For each scenario (a bundled name or a JSON file):
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
 objects and to other robots, and what keeping clear cost (time, distance against the
-exact optimum with full knowledge). A robot run is *clear* when all three are >= 0. Writes
+exact optimum with full knowledge). A robot run is *clear* when all three are >= 0. In
+process, also the fleet's CPU per robot (percent of one core at 1x simulated time;
+``sim_cpu_percent_per_robot``); as processes, each robot process's. Writes
 ``benchmarks/results/moving_objects.json`` with every run and the totals.
 """
 
@@ -46,6 +48,11 @@ def _scenario_path(name: str) -> Path:
     return Path(str(_bundled_dir().joinpath(f"{name}.json")))
 
 
+def _gap(r: dict[str, Any], k: str) -> float:
+    """A robot run's clearance ``k``; none (a lone robot has no other robot) is no contact."""
+    return float("inf") if r[k] is None else float(r[k])
+
+
 def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
     return [
         {"id": r["id"], "outcome": r["outcome"], **{k: r[k] for k in KINDS},
@@ -57,16 +64,25 @@ def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
 
 def in_process(path: str, seed: int, late_escape_ticks: int = 1) -> dict[str, Any]:
     from nrobotic.planner.scenario import load_scenario
+    from nrobotic.platform.rundata import summarize
     from nrobotic.platform.simrun import FleetSim
 
     t0 = time.perf_counter()
     sim = FleetSim(load_scenario(Path(path)), seed=seed, late_escape_ticks=late_escape_ticks)
     try:
+        c0 = time.process_time()
         summary = sim.run(600)
+        c1 = time.process_time()
+        summarize(sim.scenario, sim.data, sim.clock.epoch_ns, sim.ids)  # what the summary cost
+        cpu_s = (c1 - c0) - (time.process_time() - c1)
+        robot_s = sim.clock.now_s() * len(sim.agents)
     finally:
         sim.close()
     return {"seed": seed, "wall_s": round(time.perf_counter() - t0, 1),
-            "robots": _robots(summary)}
+            "robots": _robots(summary),
+            # the fleet's CPU (agents and coordinator, in this one process, the run's
+            # summary left out) per robot, percent of one core at 1x simulated time
+            "sim_cpu_percent_per_robot": round(100.0 * cpu_s / robot_s, 2) if robot_s else None}
 
 
 def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict[str, Any]:
@@ -97,14 +113,15 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "runs": len(runs),
         "robot_runs": len(rr),
         "arrived": sum(r["outcome"] == "succeeded" for r in rr),
-        "clear_robot_runs": sum(all(r[k] >= 0 for k in KINDS) for r in rr),
-        "clear_runs": sum(all(all(r[k] >= 0 for k in KINDS) for r in run["robots"])
+        "clear_robot_runs": sum(all(_gap(r, k) >= 0 for k in KINDS) for r in rr),
+        "clear_runs": sum(all(all(_gap(r, k) >= 0 for k in KINDS) for r in run["robots"])
                           for run in runs),
     }
     for k in KINDS:
         name = k.removeprefix("min_").removesuffix("_clearance")
-        out[f"contacts_{name}"] = sum(r[k] < 0 for r in rr)
-        out[f"worst_{name}_m"] = round(min((r[k] for r in rr), default=0.0), 3)
+        out[f"contacts_{name}"] = sum(_gap(r, k) < 0 for r in rr)
+        out[f"worst_{name}_m"] = round(min((r[k] for r in rr if r[k] is not None),
+                                           default=0.0), 3)
     # what keeping clear costs: time and distance of the robots that arrived
     done = [r for r in rr if r["outcome"] == "succeeded" and r.get("duration_s") is not None]
     if done:
@@ -116,16 +133,16 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         if ratio:
             out["distance_over_optimum_median"] = round(ratio[len(ratio) // 2], 3)
             out["distance_over_optimum_max"] = round(ratio[-1], 3)
-    cpu = [run["robot_cpu_percent_mean"] for run in runs
-           if run.get("robot_cpu_percent_mean") is not None]
-    if cpu:
-        out["robot_cpu_percent_mean"] = round(sum(cpu) / len(cpu), 1)
+    for key, digits in (("robot_cpu_percent_mean", 1), ("sim_cpu_percent_per_robot", 2)):
+        cpu = [run[key] for run in runs if run.get(key) is not None]
+        if cpu:
+            out[key] = round(sum(cpu) / len(cpu), digits)
     return out
 
 
 def _line(label: str, run: dict[str, Any]) -> str:
-    bad = [f"{r['id']} " + "/".join(f"{r[k]:.2f}" for k in KINDS)
-           for r in run["robots"] if any(r[k] < 0 for k in KINDS)]
+    bad = [f"{r['id']} " + "/".join(f"{_gap(r, k):.2f}" for k in KINDS)
+           for r in run["robots"] if any(_gap(r, k) < 0 for k in KINDS)]
     return f"{label}: {'clear' if not bad else 'contact ' + ', '.join(bad)} ({run['wall_s']} s)"
 
 
