@@ -543,8 +543,9 @@ class RobotAgent:
         ``on_the_move`` (a plan made while moving objects are about, or while driving):
         its budget is ``reactive_plan_s`` of simulated time (at ``--time-scale K``, a
         K-th of that in wall time); the planner then returns the best path it has (its
-        roadmap seeds are valid). :meth:`plan_later` makes such a plan while the control
-        loop goes on.
+        roadmap seeds are valid). :meth:`plan_later` makes a tentative plan (with
+        ``keep_out`` or ``lanes_only``) on the planner thread while the control loop
+        goes on.
         """
         job = self._plan_job(reason, trigger_ns, keep_out, on_the_move, lanes_only)
         return job is not None and self._finish_plan(job, self._solve(job))
