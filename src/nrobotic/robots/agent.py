@@ -98,8 +98,9 @@ class AgentOptions(BaseModel):
     planner: str = "gsa"
     plan_time_limit_s: float = Field(default=2.0, gt=0, description="planner budget, wall s")
     background_plans: bool = Field(
-        default=True, description="make on-the-move plans on a planner thread while the "
-        "control loop goes on (with a manual clock they are made inline all the same)",
+        default=True, description="make the tentative plans (round a moving object's way, "
+        "along the lanes' gaps) on a planner thread while the control loop goes on (with a "
+        "manual clock they are made inline all the same)",
     )
     reactive_plan_s: float = Field(
         default=0.25, gt=0,
@@ -266,7 +267,7 @@ class RobotAgent:
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
-        # on-the-move plans (plan_later): a thread of their own, but with a manual clock
+        # tentative plans (plan_later): a thread of their own, but with a manual clock
         # (simulated time stands still while the planner runs) made at once, and
         # adopted at the next tick all the same
         self._planner_pool: ThreadPoolExecutor | _InlineExecutor = (
