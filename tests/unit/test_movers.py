@@ -13,7 +13,6 @@ from nrobotic.keys import Keys
 from nrobotic.messages import MoversMsg, MoverTrack, decode, encode
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.recorder import model_for_key
-from nrobotic.robots import movers
 from nrobotic.robots.agent import AgentOptions, RobotAgent
 from nrobotic.robots.movers import (
     Disc,
@@ -584,17 +583,13 @@ def test_keeping_to_a_path_is_no_faster_than_its_cap() -> None:
     assert steps.max() <= 1.5 + 1e-9 and traj[-1, 0] > 5.0
 
 
-def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> None:
     """A robot crossing a main aisle northwards meets a forklift coming along it, its
     disc 1.8 m bigger than the part seen (as warehouse6 seed 18 r3 did). Every way out
     touches that disc within the horizon; stepping back out of the forklift's way
     (south, where its way does not go) would still take the robot into the forklift as
     it brakes, while fleeing east along the aisle keeps clear of it. The escape flees,
-    and the true forklift passes clear. (The rings of targets as they were then: with
-    a farther ring, a way out that does not stop within the horizon touches none.)"""
-    monkeypatch.setattr(movers, "RINGS_M", (1.5, 3.0, 5.0, 8.0))
+    and the true forklift passes clear."""
     shelves = shapely.union_all([shapely.box(68, 10, 74, 32), shapely.box(68, 40, 74, 62),
                                  shapely.box(84, 10, 90, 32), shapely.box(84, 40, 90, 62)])
     grown = shelves.buffer(0.8)

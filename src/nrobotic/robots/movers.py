@@ -349,11 +349,6 @@ def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
 #: points an escape's free space is checked at per step of its rollout
 FREE_SUBSTEPS = 3
 
-#: radii (metres) of the rings of an escape's targets, 24 directions each; the farthest
-#: is beyond what a robot covers in the horizon, so that a way out along an aisle
-#: does not end (and brake) within it
-RINGS_M = (1.5, 3.0, 5.0, 8.0, 14.0)
-
 
 @dataclass(frozen=True)
 class Escape:
@@ -414,7 +409,7 @@ def escape(
     ang = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
     dirs = np.column_stack([np.cos(ang), np.sin(ang)])
     targets = [stop[None]]
-    for r in RINGS_M:
+    for r in (1.5, 3.0, 5.0, 8.0):
         targets.append(p + r * dirs)
     if keep is not None:
         targets.append(keep[None])
