@@ -1129,13 +1129,13 @@ class RobotAgent:
         return self._capped(self.follower.command(self.robot, dt), stop_at)
 
     def _rejoin_path(self) -> None:
-        """Follow the path on from its point nearest the robot. Out of a moving object's
+        """Follow the path on from its stretch nearest the robot. Out of a moving object's
         way the robot can stand back along its path, behind a vertex the follower had
         already turned at; heading for the stretch after that vertex, it would cut the
-        corner there (warehouse6: the corner of a shelf, by 4 cm)."""
-        rest = self._rest()
-        if rest is not None:
-            self.follower = PathFollower(np.vstack([self.position, np.asarray(rest)]))
+        corner there (warehouse6: the corner of a shelf, by 4 cm). (A path from the
+        robot's position to the point nearest it instead made a sharp corner there,
+        which the follower crawls round: the forklift caught two robots so, in process.)"""
+        self.follower.rejoin(self.robot.x, self.robot.y)
 
     def path_speed_cap(self, stop_at: float | None) -> float:
         """The speed along the path: what the sonar sees ahead allows

@@ -175,6 +175,19 @@ class PathFollower:
         self.braking = False
         self._corner_cache: tuple[float, Array, list[float]] | None = None
 
+    def rejoin(self, x: float, y: float) -> None:
+        """Follow on from the segment nearest (x, y), before or after the one followed
+        so far (a robot pushed back along its path, behind a vertex it had turned at,
+        would otherwise head for the stretch after that vertex and cut the corner)."""
+        best = math.inf
+        for k, ((ax, ay), (ux, uy), seg_len) in enumerate(
+            zip(self._xy, self._u, self._len, strict=False)
+        ):
+            along = min(max((x - ax) * ux + (y - ay) * uy, 0.0), seg_len)
+            gap = math.hypot(ax + ux * along - x, ay + uy * along - y)
+            if gap < best - 1e-12:
+                best, self.segment = gap, k
+
     @property
     def goal(self) -> Array:
         return np.asarray(self.path[-1], dtype=float)
