@@ -173,7 +173,7 @@ class PathFollower:
         #: Index of the segment being followed: ``path[segment] -> path[segment + 1]``.
         self.segment = 0
         self.braking = False
-        self._corner_cache: tuple[float, Array, list[float]] | None = None
+        self._corner_cache: tuple[float, list[float]] | None = None
 
     def rejoin(self, x: float, y: float) -> None:
         """Follow on from the segment nearest (x, y), before or after the one followed
@@ -206,19 +206,16 @@ class PathFollower:
         """The path still to drive: the robot's position, then the vertices ahead ``(n, 2)``."""
         return np.vstack([robot.position, self.path[self.segment + 1 :]])
 
-    def corner_speed(self, a: float) -> Array:
+    def _corners(self, a: float) -> list[float]:
         """Speed limit (m/s) at every vertex for a planning deceleration ``a`` (m/s²)."""
-        return self._corners(a)[1]
-
-    def _corners(self, a: float) -> tuple[float, Array, list[float]]:
         cached = self._corner_cache
         if cached is None or cached[0] != a:
             tol = self.options.corner_tolerance_m
             with np.errstate(divide="ignore"):
-                limits = np.asarray(np.sqrt(2.0 * a * tol) / self._turn, dtype=float)
-            cached = (a, limits, limits.tolist())
+                limits = np.sqrt(2.0 * a * tol) / self._turn
+            cached = (a, [float(v) for v in limits])
             self._corner_cache = cached
-        return cached
+        return cached[1]
 
     def command(self, robot: HolonomicRobot, dt: float) -> Array:
         """The velocity (m/s, world frame) to command for the next ``dt`` seconds."""
@@ -257,7 +254,7 @@ class PathFollower:
         first = math.hypot(nx - px, ny - py)
         cum = self._cum
         a_plan = opts.accel_fraction * robot.max_accel
-        limits = self._corners(a_plan)[2]
+        limits = self._corners(a_plan)
         # no more than the robot can reach this tick, so the acceleration it has
         # goes to turning onto the path rather than to speeding up across it
         speed = min(robot.max_speed, v0 + a_plan * dt)
