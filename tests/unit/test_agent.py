@@ -319,6 +319,63 @@ def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
         sim.close()
 
 
+def test_an_object_does_not_grow_by_a_moving_objects_returns_nor_round_the_robot() -> None:
+    """The returns of a moving object passing an object already reported trail behind
+    it over the estimator's window: merged, they would stretch the object along the
+    mover's way. And the robot's own place is free: an outline grown round it is
+    wrong (a recorded run: a pallet grew across an aisle round the robot, whose plans
+    then found no way out). Such a polygon is an object of its own."""
+    from shapely.geometry import box
+
+    from nrobotic.robots.movers import Disc
+
+    sim = _lone_robot("grow", (30, 20), (2, 10))
+    try:
+        agent = sim.agents[0]
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(box(10.0, 9.0, 11.0, 11.0), stopped=False)
+        trail = box(11.5, 7.5, 18.0, 8.5)  # within a metre of the object
+        forklift = Disc(18.5, 8.0, 3.0, 0.0, 1.0, sure=True)
+        assert agent._grow_sensed(trail, [forklift]) is None
+        assert agent._grow_sensed(trail, []) is not None  # a static object's: merged
+        agent._report(box(10.0, 9.0, 11.0, 11.0), stopped=False)
+        # the robot stands 1.2 m west of the object: an outline grown west past it
+        agent.robot.x, agent.robot.y = 8.8, 10.0
+        assert agent._grow_sensed(box(6.0, 11.5, 11.0, 12.0)) is None
+        assert agent._grow_sensed(box(10.0, 11.5, 11.0, 12.0)) is not None
+    finally:
+        sim.close()
+
+
+def test_the_returns_of_a_found_object_still_close_escapes_those_of_a_shelf_do_not() -> None:
+    """What escapes keep off (``_last_hits``): the returns the known obstacles and walls
+    do not explain. Those of an object this robot found and reported count too: its
+    outline is an estimate, and the real object can reach past it (a recorded run: an
+    escape beside a pallet's outline drove into the pallet)."""
+    from shapely.geometry import box
+
+    sim = Sim(parse_scenario({
+        "name": "found", "bounds": [0, 0, 30, 20],
+        "obstacles": [{"polygon": [[8, 12.5], [12, 12.5], [12, 14], [8, 14]]}],
+        "hidden_obstacles": [{"polygon": [[12.5, 8], [14, 8], [14, 12], [12.5, 12]]}],
+        "robots": [{"id": "r", "start": [10, 10], "radius": 0.5}],
+    }))
+    try:
+        agent = sim.agents[0]
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(box(12.5, 8.0, 14.0, 12.0), stopped=False)
+        agent.sense(0.0)
+        hits = agent._last_hits
+        shelf = box(8.0, 12.5, 12.0, 14.0)
+        pallet = box(12.5, 8.0, 14.0, 12.0)
+        on_pallet = shapely.distance(pallet, shapely.points(hits)) < 0.3
+        on_shelf = shapely.distance(shelf, shapely.points(hits)) < 0.3
+        assert on_pallet.sum() >= 3
+        assert not on_shelf.any()
+    finally:
+        sim.close()
+
+
 def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> None:
     """A robot gets out of the way of an object coming at it from the east. West of it
     lies an object its sensors show but that is not on the map yet (a pallet nobody

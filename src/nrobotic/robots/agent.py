@@ -482,6 +482,23 @@ class RobotAgent:
             self._known_geom = geom
         return geom
 
+    def _surveyed(self) -> BaseGeometry:
+        """The map's known obstacles (not those found by the robots) and the walls,
+        prepared."""
+        key = self.map_msg.version
+        if self._surveyed_cache is None or self._surveyed_cache[0] != key:
+            geoms: list[BaseGeometry] = [
+                Polygon(o.polygon, o.holes) for o in self.map_msg.obstacles
+                if o.source == "known"
+            ]
+            geoms.append(box(*self.map_msg.bounds).exterior)
+            geom = shapely.union_all(geoms)
+            shapely.prepare(geom)
+            self._surveyed_cache = (key, geom)
+        return self._surveyed_cache[1]
+
+    _surveyed_cache: tuple[int, BaseGeometry] | None = None
+
     def map_geometry(self) -> BaseGeometry:
         if self._map_geoms is None:
             polys = [Polygon(o.polygon, o.holes) for o in self.map_msg.obstacles]
@@ -821,10 +838,14 @@ class RobotAgent:
         steady = ~moving
         self.fresh = fresh
         self.fresh_steady = steady
-        # what escapes keep off: returns the static map does not explain (an object not
-        # on the map yet, another robot); those of a shelf are on the map already, and
-        # a wide cone's return, placed on its axis, can lie well off the shelf's face
-        self._last_hits = hits.points[new | ~by_map]
+        # what escapes keep off: returns the surveyed map (the known obstacles, whose
+        # outlines are exact, and the walls) does not explain: an object not on the map
+        # yet, another robot, or an object found (its outline is an estimate, and the
+        # object can reach past it: traced, an escape beside a pallet's outline drove
+        # into the pallet). Those of a shelf are on the map already, and a wide cone's
+        # return, placed on its axis, can lie well off the shelf's face.
+        by_surveyed = self.estimator.explained_by_geometry(hits, self._surveyed(), by_map)
+        self._last_hits = hits.points[new | ~by_surveyed]
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
         )
@@ -1057,7 +1078,7 @@ class RobotAgent:
         # B: a sensed object blocks the path ahead
         blocker = self.blocking_object(objects)
         if blocker is not None:
-            grown = self._grow_sensed(blocker)
+            grown = self._grow_sensed(blocker, discs)
             if grown is not None:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
@@ -1620,12 +1641,25 @@ class RobotAgent:
             self._shown = (key, shown)
         return self._shown[1]
 
-    def _grow_sensed(self, poly: Polygon) -> Polygon | None:
-        """When ``poly`` touches an object this robot already reported, the two merged."""
+    def _grow_sensed(self, poly: Polygon, discs: list[Disc] | None = None) -> Polygon | None:
+        """When ``poly`` touches an object this robot already reported, the two merged.
+
+        Not when ``poly`` may be a moving object's (the disc of one the robot tracks
+        touches it, or the latest sweep's returns on it move): its returns over the
+        estimator's window trail behind it, and merged they would stretch the object
+        along the object's way. Nor when the merged outline would reach the robot:
+        where it stands is free. (Traced in a recorded run: a pallet's outline grew
+        across the main aisle behind the forklift and round the robot, whose plans then
+        found no way out.) None then: ``poly`` is an object of its own."""
+        if any(poly.distance(Point(d.x, d.y)) <= d.radius for d in discs or []):
+            return None
+        here = Point(self.robot.x, self.robot.y)
         for k, known in enumerate(self.sensed):
             if known.distance(poly) <= 1.0:
                 merged = shapely.union_all([known, poly]).convex_hull
                 assert isinstance(merged, Polygon)
+                if merged.distance(here) < self.radius or self._fresh_support(poly) == "moving":
+                    return None
                 del self.sensed[k]
                 self._sensed_version += 1
                 self._known_geom = None

@@ -95,6 +95,16 @@ def _arcs(hits: Hits, mask: npt.NDArray[np.bool_]) -> npt.NDArray[np.object_]:
     return np.asarray(shapely.linestrings(xy), dtype=object)
 
 
+def _echo_places(hits: Hits) -> npt.NDArray[np.object_]:
+    """Where each return could come from: a beam's point, a cone's arc."""
+    cone = hits.half_angle > 0
+    where = np.empty(len(hits), dtype=object)
+    where[~cone] = shapely.points(hits.points[~cone])
+    if cone.any():
+        where[cone] = _arcs(hits, cone)
+    return where
+
+
 class ObjectEstimator:
     """Accumulates returns over time and estimates the objects the known map lacks.
 
@@ -169,13 +179,8 @@ class ObjectEstimator:
         by_discs = np.zeros(n, dtype=bool)
         if n == 0:
             return out, by_discs
-        opts = self.options
-        tol = opts.known_tolerance_m + opts.sigma_k * hits.sigma
-        cone = hits.half_angle > 0
-        where = np.empty(n, dtype=object)
-        where[~cone] = shapely.points(hits.points[~cone])
-        if cone.any():
-            where[cone] = _arcs(hits, cone)
+        tol = self._tolerance(hits)
+        where = _echo_places(hits)
         if self.known is not None:
             out |= np.asarray(shapely.dwithin(self.known, where, tol), dtype=bool)
         d = discs_array(discs)
@@ -184,6 +189,24 @@ class ObjectEstimator:
             dist = shapely.distance(where[:, None], centres[None, :]) - d[None, :, 2]
             by_discs = (dist <= tol[:, None]).any(axis=1)
         return out, by_discs
+
+    def explained_by_geometry(
+        self, hits: Hits, geometry: BaseGeometry, among: npt.NDArray[np.bool_] | None = None
+    ) -> npt.NDArray[np.bool_]:
+        """For each return (of those in ``among``; the others False): could
+        ``geometry`` have made it (as :meth:`explained_by` tests the known map)?"""
+        out = np.zeros(len(hits), dtype=bool)
+        mask = np.ones(len(hits), dtype=bool) if among is None else among
+        if not mask.any() or geometry.is_empty:
+            return out
+        sub = hits.subset(mask)
+        out[mask] = np.asarray(
+            shapely.dwithin(geometry, _echo_places(sub), self._tolerance(sub)), dtype=bool
+        )
+        return out
+
+    def _tolerance(self, hits: Hits) -> Array:
+        return self.options.known_tolerance_m + self.options.sigma_k * hits.sigma
 
     def add(
         self, hits: Hits, t_s: float, discs: npt.ArrayLike | None = None,
