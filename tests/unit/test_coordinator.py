@@ -113,6 +113,31 @@ def test_mission_to_named_robot_is_assigned_and_follows_robot_events(
     assert coord.robots["b"].mission_id is None
 
 
+def test_a_failure_told_by_the_pose_first_keeps_the_events_reason(
+    setup: tuple[MemoryBus, Coordinator],
+) -> None:
+    """Poses and events come on different keys, in no fixed order between them: the
+    pose of a robot that has just failed (no mission, state failed) can come before
+    its failed event. The mission ends at once, and takes the event's reason when it
+    comes (a recorded run had lost it: "failed while the coordinator was away")."""
+    bus, coord = setup
+    mid = submit(bus, {"goal": [10, 40], "robot": "b"}).mission.id  # type: ignore[union-attr]
+    bus.put(KEYS.events("b"), encode(Event(stamp_ns=2, robot_id="b", kind="planned",
+                                           mission_id=mid)))
+    later = coord.clock.now_ns() + 1
+    bus.put(KEYS.pose("b"), encode(Pose(stamp_ns=later, robot_id="b", x=40, y=40, theta=0,
+                                        radius=0.5, state="failed")))
+    last = decode(Mission, [p for k, p in bus.log if k == KEYS.mission(mid)][-1])
+    assert last.state == "failed"
+    why = "goal unreachable: the sensed objects close every way"
+    bus.put(KEYS.events("b"), encode(Event(stamp_ns=later, robot_id="b", kind="failed",
+                                           reason=why, mission_id=mid)))
+    last = decode(Mission, [p for k, p in bus.log if k == KEYS.mission(mid)][-1])
+    assert (last.state, last.reason) == ("failed", why)
+    assert coord.missions[mid].reason == why
+    assert coord.robots["b"].mission_id is None
+
+
 def test_unnamed_mission_goes_to_the_nearest_idle_robot(
     setup: tuple[MemoryBus, Coordinator],
 ) -> None:

@@ -98,6 +98,8 @@ class Coordinator:
         }
         self.missions: dict[str, Mission] = {}
         self.requests: dict[str, str] = {}  # client id -> canonical request JSON
+        # missions ended from a robot's pose (its end event not heard yet): mission -> robot
+        self._ended_unheard: dict[str, str] = {}
         self.lock = threading.RLock()
         self.handles: list[Handle] = []
         self.log = log if log is not None else []
@@ -195,6 +197,13 @@ class Coordinator:
         with self.lock:
             rec = self._record(ev.robot_id)
             mid = ev.mission_id
+            if mid is not None and self._ended_unheard.get(mid) == ev.robot_id:
+                # the robot's pose told of the end first (poses and events come on
+                # different keys, in no fixed order between them): the event's reason
+                if EVENT_STATES.get(ev.kind) == self.missions[mid].state:
+                    del self._ended_unheard[mid]
+                    self._amend_reason(mid, ev.reason)
+                return
             if mid is None or mid not in self.missions or rec.mission_id != mid:
                 return  # not (or no longer) this robot's mission: e.g. it was declared lost
             state = EVENT_STATES.get(ev.kind)
@@ -263,6 +272,7 @@ class Coordinator:
         else:
             self._robot_lost(rec)
             return True
+        self._ended_unheard[m.id] = rec.robot_id
         rec.mission_id = None
         rec.path = []
         return True
@@ -376,6 +386,18 @@ class Coordinator:
         )
         self.missions[mid] = m
         self.log.append(f"mission {mid} {state}{' (' + reason + ')' if reason else ''}")
+        self._publish_mission(m)
+
+    def _amend_reason(self, mid: str, reason: str) -> None:
+        """Give an ended mission the reason its robot's event tells (published again)."""
+        m = self.missions[mid]
+        if not reason or m.reason == reason:
+            return
+        m = m.model_copy(
+            update={"reason": reason, "stamp_ns": self.clock.now_ns(), "seq": m.seq + 1}
+        )
+        self.missions[mid] = m
+        self.log.append(f"mission {mid} {m.state} ({reason})")
         self._publish_mission(m)
 
     def _error(self, code: str, message: str, field_name: str | None = None) -> MissionReply:
