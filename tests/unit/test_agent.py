@@ -171,6 +171,30 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
         sim.close()
 
 
+def test_the_way_of_an_object_not_sure_yet_is_its_lane_either_way() -> None:
+    """An object whose motion is not sure yet has no way to hold before, unless it
+    stands in a lane where moving objects were seen driving: then it may come along
+    the lane from either side (a forklift seen coming round a shelf's end)."""
+    from nrobotic.robots.movers import Disc
+
+    sim = _lone_robot("lane-way", (80, 40), (40.0, 4.0))
+    try:
+        agent = sim.agents[0]
+        assert agent.mover_ways([Disc(20.0, 24.0, 1.0, -1.0, 3.0)]) == []  # no lane yet
+        for x in range(5, 76):
+            agent.lanes.add(float(x), 24.0, 3.0, 0.0, 3.0)
+        # not sure, heading for the robot (as an object not known yet is taken to)
+        unsure = Disc(20.0, 24.0, 2.0, -2.0, 3.0)
+        ways = shapely.union_all(agent.mover_ways([unsure]))
+        assert ways.contains(Point(30.0, 24.0)) and ways.contains(Point(10.0, 24.0))
+        assert not ways.contains(Point(20.0, 18.0))  # along the lane, not towards the robot
+        assert agent.mover_ways([Disc(20.0, 12.0, 2.0, -2.0, 3.0)]) == []  # off the lane
+        sure = agent.mover_ways([Disc(20.0, 24.0, 3.0, 0.0, 3.0, sure=True)])
+        assert len(sure) == 1 and not sure[0].contains(Point(10.0, 24.0))  # its own way
+    finally:
+        sim.close()
+
+
 def _lone_robot(name: str, size: tuple[float, float], start: tuple[float, float]) -> Sim:
     """An empty hall ``size`` metres with one robot ``r`` (radius 0.5 m, 3 m/s) at ``start``."""
     return Sim(parse_scenario({
@@ -321,10 +345,10 @@ def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
 
 def test_an_object_does_not_grow_by_a_moving_objects_returns_nor_round_the_robot() -> None:
     """The returns of a moving object passing an object already reported trail behind
-    it over the estimator's window: merged, they would stretch the object along the
-    mover's way. And the robot's own place is free: an outline grown round it is
-    wrong (a recorded run: a pallet grew across an aisle round the robot, whose plans
-    then found no way out). Such a polygon is an object of its own."""
+    it over the estimator's window: taken for more of that object, they would stretch
+    it along the mover's way. And the robot's own place is free: an outline grown round
+    it is wrong (recorded runs: a pallet grew across an aisle behind the forklift and
+    round the robot, whose plans then found no way out)."""
     from shapely.geometry import box
 
     from nrobotic.robots.movers import Disc
@@ -336,8 +360,17 @@ def test_an_object_does_not_grow_by_a_moving_objects_returns_nor_round_the_robot
         agent._report(box(10.0, 9.0, 11.0, 11.0), stopped=False)
         trail = box(11.5, 7.5, 18.0, 8.5)  # within a metre of the object
         forklift = Disc(18.5, 8.0, 3.0, 0.0, 1.0, sure=True)
-        assert agent._grow_sensed(trail, [forklift]) is None
-        assert agent._grow_sensed(trail, []) is not None  # a static object's: merged
+        # the latest sweep: steady returns along it (a static object's face)
+        agent.fresh = np.column_stack([np.linspace(11.6, 17.9, 12), np.full(12, 8.0)])
+        agent.fresh_steady = np.ones(12, dtype=bool)
+        assert not agent._trail_of_a_mover(trail, [])
+        assert agent._trail_of_a_mover(trail, [forklift])  # a tracked mover's disc on it
+        agent.fresh_steady[:] = False  # the returns moved
+        assert agent._trail_of_a_mover(trail, [])
+        agent.fresh = np.zeros((0, 2))  # nothing there any more
+        assert agent._trail_of_a_mover(trail, [])
+        assert not agent._trail_of_a_mover(box(20.0, 15.0, 21.0, 16.0), [])  # far from it
+        assert agent._grow_sensed(trail) is not None  # more of a static object: merged
         agent._report(box(10.0, 9.0, 11.0, 11.0), stopped=False)
         # the robot stands 1.2 m west of the object: an outline grown west past it
         agent.robot.x, agent.robot.y = 8.8, 10.0

@@ -36,6 +36,11 @@ def test_lane_is_cut_into_dashes_that_can_be_crossed_not_followed() -> None:
     assert free
     # every stretch of 9 m along the lane has such a crossing
     assert max(np.diff(free)) < 9.5
+    # and whole, the lane has no gap
+    (strip,) = lanes.strips()
+    assert all(LineString([(x, 4.0), (x, 16.0)]).intersects(strip)
+               for x in np.arange(3.0, 57.0, 0.5))
+    assert strip.contains(along.interpolate(0.5, normalized=True))
 
 
 def test_a_lane_driven_both_ways_is_one_lane() -> None:

@@ -860,7 +860,10 @@ class RobotAgent:
                                 lateral=lateral, viewer=self.position, refine=refine)
         self._track_movers(t)
         self._publish_movers(t)
-        self.estimator.add(hits, t, discs if discs else None, explained=by_map | by_robots)
+        shown_moving = np.zeros(len(hits), dtype=bool)
+        shown_moving[new] = moving
+        self.estimator.add(hits, t, discs if discs else None, explained=by_map | by_robots,
+                           moving=shown_moving)
         return [e.geometry() for e in self.estimator.estimates(t)]
 
     def _publish_scan(self, sweep: Sweep) -> None:
@@ -1077,8 +1080,10 @@ class RobotAgent:
             self.state = "moving"
         # B: a sensed object blocks the path ahead
         blocker = self.blocking_object(objects)
+        if blocker is not None and self._trail_of_a_mover(blocker, discs):
+            blocker = None
         if blocker is not None:
-            grown = self._grow_sensed(blocker, discs)
+            grown = self._grow_sensed(blocker)
             if grown is not None:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
@@ -1381,7 +1386,9 @@ class RobotAgent:
         """The ways of the moving objects whose motion is sure: the strip each disc
         sweeps over the next ``mover_way_s`` seconds, and over the time this robot needs
         to cover the distance to it at its cruising speed (so that a path round the
-        strip's far end is one the robot can drive before the object gets there). A way
+        strip's far end is one the robot can drive before the object gets there). Of
+        one whose motion is not sure yet, the part of the lane it stands in
+        (:class:`Lanes`) within as far, either way, at ``mover_speed`` at least. A way
         the robot already stands in is left out (getting out of it is
         ``mover_keep_out``'s business) unless ``standing_in``."""
         o = self.opts
@@ -1389,12 +1396,30 @@ class RobotAgent:
             return []
         p = Point(self.robot.x, self.robot.y)
         cruise = max(min(self.spec.max_speed, self.sight_speed), 0.5)
-        out = []
+        out: list[Polygon] = []
+        lanes: list[Polygon] | None = None
         for d in self._mover_discs() if discs is None else discs:
-            if not d.sure:  # its motion is not sure yet: nor is its way
-                continue
             far = math.hypot(d.x - p.x, d.y - p.y)
             span = min(o.mover_way_s + far / cruise, 5.0 * o.mover_way_s)
+            if not d.sure:
+                # its motion is not sure yet: nor is its way, unless it stands in a lane
+                # where moving objects were seen driving; then it may drive either way
+                # along the lane (a forklift coming round a shelf's end is seen for a
+                # second or two before its motion is sure, and a robot that drove on
+                # into the aisle meanwhile met it there)
+                if lanes is None:
+                    lanes = self.lanes.strips() if o.lane_dash_m > 0 else []
+                c = Point(d.x, d.y)
+                reach = max(math.hypot(d.vx, d.vy), o.mover_speed) * span
+                for lane in lanes:
+                    if not lane.contains(c):
+                        continue
+                    way = lane.intersection(c.buffer(reach, quad_segs=8))
+                    if way.is_empty or (not standing_in and way.distance(p) < self.radius):
+                        continue
+                    out.extend(g for g in shapely.get_parts(way.buffer(0.2, quad_segs=4))
+                               if isinstance(g, Polygon))
+                continue
             line = LineString([(d.x, d.y), (d.x + d.vx * span, d.y + d.vy * span)])
             if not standing_in and line.distance(p) < d.radius + self.radius:
                 continue
@@ -1641,24 +1666,35 @@ class RobotAgent:
             self._shown = (key, shown)
         return self._shown[1]
 
-    def _grow_sensed(self, poly: Polygon, discs: list[Disc] | None = None) -> Polygon | None:
-        """When ``poly`` touches an object this robot already reported, the two merged.
+    def _trail_of_a_mover(self, poly: Polygon, discs: list[Disc]) -> bool:
+        """``poly`` lies next to an object this robot reported, and may be a moving
+        object's returns: a tracked object's disc touches it, or a third of its returns
+        showed motion when they came, or the latest sweep shows nothing steady there.
 
-        Not when ``poly`` may be a moving object's (the disc of one the robot tracks
-        touches it, or the latest sweep's returns on it move): its returns over the
-        estimator's window trail behind it, and merged they would stretch the object
-        along the object's way. Nor when the merged outline would reach the robot:
-        where it stands is free. (Traced in a recorded run: a pallet's outline grew
-        across the main aisle behind the forklift and round the robot, whose plans then
-        found no way out.) None then: ``poly`` is an object of its own."""
-        if any(poly.distance(Point(d.x, d.y)) <= d.radius for d in discs or []):
-            return None
+        A moving object's returns over the estimator's window trail behind it; taken
+        for more of the object they pass, they would stretch it along the mover's way.
+        (Traced in recorded warehouse6 runs: pallet2's outline grew across the main
+        aisle behind the forklift and round r1, whose plans then found no way out.)
+        The robot neither stops for such returns nor merges them: the rules for moving
+        objects deal with the mover."""
+        if not any(known.distance(poly) <= 1.0 for known in self.sensed):
+            return False
+        if any(poly.distance(Point(d.x, d.y)) <= d.radius for d in discs):
+            return True
+        if self.estimator.moving_share(poly) >= 1.0 / 3.0:
+            return True
+        return self._fresh_support(poly) != "static"
+
+    def _grow_sensed(self, poly: Polygon) -> Polygon | None:
+        """When ``poly`` touches an object this robot already reported, the two merged;
+        not when the merged outline would reach the robot (where it stands is free:
+        ``poly`` is then an object of its own)."""
         here = Point(self.robot.x, self.robot.y)
         for k, known in enumerate(self.sensed):
             if known.distance(poly) <= 1.0:
                 merged = shapely.union_all([known, poly]).convex_hull
                 assert isinstance(merged, Polygon)
-                if merged.distance(here) < self.radius or self._fresh_support(poly) == "moving":
+                if merged.distance(here) < self.radius:
                     return None
                 del self.sensed[k]
                 self._sensed_version += 1

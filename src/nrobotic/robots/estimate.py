@@ -124,6 +124,7 @@ class ObjectEstimator:
         self._radius = np.zeros(0)  # each point's uncertainty radius, metres
         self._time = np.zeros(0)
         self._sensor = np.zeros(0, dtype=object)
+        self._moving = np.zeros(0, dtype=bool)  # the sweep showed the return moving
         # the estimates of the kept returns as they are now (made again once they change)
         self._estimates: list[ObjectEstimate] | None = None
         self.set_known(known)
@@ -161,6 +162,7 @@ class ObjectEstimator:
         self._radius = self._radius[mask]
         self._time = self._time[mask]
         self._sensor = self._sensor[mask]
+        self._moving = self._moving[mask]
 
     def explained(self, hits: Hits, discs: npt.ArrayLike | None = None) -> npt.NDArray[np.bool_]:
         """For each return: could the known map (or one of ``discs``) have made it?
@@ -211,11 +213,13 @@ class ObjectEstimator:
     def add(
         self, hits: Hits, t_s: float, discs: npt.ArrayLike | None = None,
         explained: npt.NDArray[np.bool_] | None = None,
+        moving: npt.NDArray[np.bool_] | None = None,
     ) -> int:
         """Keep the returns of a sweep at time ``t_s`` (seconds) the known map lacks.
 
         Returns how many were kept. ``discs`` are other robots to ignore;
-        ``explained``, if given, is ``explained(hits, discs)`` already worked out.
+        ``explained``, if given, is ``explained(hits, discs)`` already worked out;
+        ``moving`` flags the returns the sweep showed moving (:meth:`moving_share`).
         """
         self.prune(t_s)
         if len(hits) == 0:
@@ -232,6 +236,8 @@ class ObjectEstimator:
         self._time = np.concatenate([self._time, np.full(int(new.sum()), t_s)])
         sensors = np.asarray(hits.sensor, dtype=object)[new]
         self._sensor = np.concatenate([self._sensor, sensors])
+        flags = np.zeros(int(new.sum()), dtype=bool) if moving is None else moving[new]
+        self._moving = np.concatenate([self._moving, flags])
         if len(self._points) > opts.max_points:
             self._keep(np.arange(len(self._points)) >= len(self._points) - opts.max_points)
         return int(new.sum())
@@ -250,6 +256,16 @@ class ObjectEstimator:
             return np.zeros(len(pts), dtype=bool)
         d, _ = cKDTree(old).query(pts, k=1, distance_upper_bound=radius_m)
         return np.asarray(np.isfinite(d), dtype=bool)
+
+    def moving_share(self, geometry: BaseGeometry, within_m: float = 0.3) -> float:
+        """Of the kept returns within ``within_m`` of ``geometry``, the share whose sweep
+        showed them moving (0 when there are none)."""
+        if len(self._points) == 0:
+            return 0.0
+        near = np.asarray(
+            shapely.dwithin(geometry, shapely.points(self._points), within_m), dtype=bool
+        )
+        return float(self._moving[near].mean()) if near.any() else 0.0
 
     def prune(self, t_s: float) -> None:
         """Forget returns older than the window at time ``t_s`` (seconds)."""

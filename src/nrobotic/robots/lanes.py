@@ -42,6 +42,7 @@ class Lanes:
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, float, float], list[Polygon]] | None = None
         self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
+        self._strips: tuple[int, list[Polygon]] | None = None
 
     def __len__(self) -> int:
         return len(self._pts)
@@ -66,12 +67,18 @@ class Lanes:
         key = (len(self._pts), dash_m, gap_m)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
+        out = self._lanes(dash_m + gap_m, dash_m)
+        self._cache = (key, out)
+        return out
+
+    def _lanes(self, period: float, dash_m: float) -> list[Polygon]:
+        """Each lane's cells whose distance along it, modulo ``period``, is under
+        ``dash_m``, merged."""
         out: list[Polygon] = []
         pts = self._pts
         if len(pts):
             pairs = cKDTree(pts[:, :2]).query_pairs(self.link_m, output_type="ndarray")
             label = linked_groups(len(pts), pairs)
-            period = dash_m + gap_m
             half = self.spacing_m * 0.6
             for lab in np.unique(label):
                 idx = np.flatnonzero(label == lab)  # in the order they were seen
@@ -88,8 +95,13 @@ class Lanes:
                     continue
                 cells = [_strip(p[:2], u, half, p[3]) for p in lane[keep]]
                 out.extend(_polygons(shapely.union_all(cells)))
-        self._cache = (key, out)
         return out
+
+    def strips(self) -> list[Polygon]:
+        """The lanes whole (no gaps): where the moving objects were seen driving."""
+        if self._strips is None or self._strips[0] != len(self._pts):
+            self._strips = (len(self._pts), self._lanes(1.0, math.inf))
+        return self._strips[1]
 
     def dash_array(self, dash_m: float, gap_m: float) -> npt.NDArray[np.object_]:
         """``dashes`` as an array, for shapely's vectorised predicates."""
