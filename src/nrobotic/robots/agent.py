@@ -809,7 +809,9 @@ class RobotAgent:
         hits = sweep.hits()
         # a return the map explains, but nearer than the map (and the other robots)
         # would give along that sensor, is something in front of it: fresh too
-        by_map, by_robots = self.estimator.explained_by(hits, discs if discs else None)
+        by_map, by_robots, by_surveyed = self.estimator.explanations(
+            hits, discs if discs else None, self._surveyed()
+        )
         new = ~(by_map | by_robots)
         new |= self._nearer_than_map(sweep, expect)
         fresh = hits.points[new]
@@ -844,7 +846,6 @@ class RobotAgent:
         # object can reach past it: traced, an escape beside a pallet's outline drove
         # into the pallet). Those of a shelf are on the map already, and a wide cone's
         # return, placed on its axis, can lie well off the shelf's face.
-        by_surveyed = self.estimator.explained_by_geometry(hits, self._surveyed(), by_map)
         self._last_hits = hits.points[new | ~by_surveyed]
         covs = return_covariances(
             hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]

@@ -176,36 +176,32 @@ class ObjectEstimator:
         self, hits: Hits, discs: npt.ArrayLike | None = None
     ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
         """For each return: could the known map have made it, and could one of ``discs``?"""
+        by_map, by_discs, _ = self.explanations(hits, discs)
+        return by_map, by_discs
+
+    def explanations(
+        self, hits: Hits, discs: npt.ArrayLike | None = None, part: BaseGeometry | None = None
+    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """:meth:`explained_by`, and for each return the known map explains, could
+        ``part`` (some of the known map) have made it too (all False without ``part``)?"""
         n = len(hits)
         out = np.zeros(n, dtype=bool)
         by_discs = np.zeros(n, dtype=bool)
+        by_part = np.zeros(n, dtype=bool)
         if n == 0:
-            return out, by_discs
+            return out, by_discs, by_part
         tol = self._tolerance(hits)
         where = _echo_places(hits)
         if self.known is not None:
             out |= np.asarray(shapely.dwithin(self.known, where, tol), dtype=bool)
+        if part is not None and out.any() and not part.is_empty:
+            by_part[out] = np.asarray(shapely.dwithin(part, where[out], tol[out]), dtype=bool)
         d = discs_array(discs)
         if len(d):
             centres = shapely.points(d[:, :2])
             dist = shapely.distance(where[:, None], centres[None, :]) - d[None, :, 2]
             by_discs = (dist <= tol[:, None]).any(axis=1)
-        return out, by_discs
-
-    def explained_by_geometry(
-        self, hits: Hits, geometry: BaseGeometry, among: npt.NDArray[np.bool_] | None = None
-    ) -> npt.NDArray[np.bool_]:
-        """For each return (of those in ``among``; the others False): could
-        ``geometry`` have made it (as :meth:`explained_by` tests the known map)?"""
-        out = np.zeros(len(hits), dtype=bool)
-        mask = np.ones(len(hits), dtype=bool) if among is None else among
-        if not mask.any() or geometry.is_empty:
-            return out
-        sub = hits.subset(mask)
-        out[mask] = np.asarray(
-            shapely.dwithin(geometry, _echo_places(sub), self._tolerance(sub)), dtype=bool
-        )
-        return out
+        return out, by_discs, by_part
 
     def _tolerance(self, hits: Hits) -> Array:
         return self.options.known_tolerance_m + self.options.sigma_k * hits.sigma
