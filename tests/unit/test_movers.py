@@ -287,6 +287,28 @@ def test_escape_prefers_to_end_out_of_a_way() -> None:
     assert above.target is not None and above.target[1] > 0.5 and above.gap > 0
 
 
+def test_escape_outruns_an_object_from_behind_in_a_corridor() -> None:
+    """In a corridor 3 m wide, open far ahead, an object comes from behind at 3 m/s;
+    the robot, standing, reaches 5 m/s. Every place to stop within 8 m is caught
+    within the horizon; driving on at full speed is not, and the way on is free until
+    the robot could stop."""
+    p, v = np.array([20.0, 0.0]), np.array([0.0, 0.0])
+    disc = [Disc(14.0, 0.0, 3.0, 0.0, 1.0)]
+
+    def free(pts: np.ndarray) -> np.ndarray:
+        return np.asarray((np.abs(pts[:, 1]) <= 1.0) & (pts[:, 0] >= 0) & (pts[:, 0] <= 200))
+
+    out = escape(p, v, None, disc, free, 0.5, 5.0, 2.0, 1.0)
+    assert out.kind == "aside" and out.gap > 0
+    assert out.target is not None and out.target[0] > 40
+    # with a wall 18 m ahead a dash has no room to stop beyond the horizon: none is taken
+    def walled(pts: np.ndarray) -> np.ndarray:
+        return free(pts) & (pts[:, 0] <= 38.0)
+
+    out = escape(p, v, None, disc, walled, 0.5, 5.0, 2.0, 1.0)
+    assert out.target is None or out.target[0] < 38
+
+
 def test_a_sighting_of_a_wide_face_is_no_surer_than_part_of_its_width() -> None:
     """Precise infrared returns spread over a 3 m face: the face is sure, its centre is
     not, since the part the beams catch shifts from sweep to sweep. A track of an object
@@ -585,11 +607,12 @@ def test_keeping_to_a_path_is_no_faster_than_its_cap() -> None:
 
 def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> None:
     """A robot crossing a main aisle northwards meets a forklift coming along it, its
-    disc 1.8 m bigger than the part seen (as warehouse6 seed 18 r3 did). Every way out
-    touches that disc within the horizon; stepping back out of the forklift's way
+    disc 1.8 m bigger than the part seen (as warehouse6 seed 18 r3 did). Every place to
+    stop within the horizon touches that disc; stepping back out of the forklift's way
     (south, where its way does not go) would still take the robot into the forklift as
-    it brakes, while fleeing east along the aisle keeps clear of it. The escape flees,
-    and the true forklift passes clear."""
+    it brakes, while fleeing east along the aisle keeps clear of it (and, at full speed
+    all the horizon, of the whole disc). The escape flees, and the true forklift passes
+    clear."""
     shelves = shapely.union_all([shapely.box(68, 10, 74, 32), shapely.box(68, 40, 74, 62),
                                  shapely.box(84, 10, 90, 32), shapely.box(84, 40, 90, 62)])
     grown = shelves.buffer(0.8)
@@ -609,7 +632,7 @@ def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> 
     path = np.array([[83.2, 33.9], [83.5, 40.0], [82.0, 60.0]])
     out = escape(p, v, path, [d], free, 0.8, 5.0, 2.0, 1.0, horizon_s=4.0,
                  prefer_end=out_of_way)
-    assert out.gap < 0 and out.target is not None and out.target[0] > p[0] + 3.0
+    assert out.target is not None and out.target[0] > p[0] + 3.0
     traj = rollout_targets(p, v, out.target[None], 5.0, 2.0, 0.1, 40)[0]
     t = 0.1 * np.arange(1, 41)
     forklift = np.column_stack([76.9 + 3.0 * t, np.full_like(t, 36.0)])

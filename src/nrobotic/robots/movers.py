@@ -381,6 +381,10 @@ def escape(
 ) -> Escape:
     """The candidate motion that stays in free space and keeps the largest gap.
 
+    The candidates: braking; driving to and stopping at points on rings of 1.5-8 m
+    round the robot; dashing (full speed all the horizon, towards points beyond
+    reach, the way on free until the robot could stop); keeping to the path.
+
     ``free`` is a callable taking ``(n, 2)`` points and returning which are free.
     ``robots`` (other robots, whose motion is known far better than a moving
     object's) come first: a candidate that keeps ``robot_gap`` from every robot
@@ -411,9 +415,14 @@ def escape(
     targets = [stop[None]]
     for r in (1.5, 3.0, 5.0, 8.0):
         targets.append(p + r * dirs)
+    # dashes: at full speed the whole horizon, with room to stop beyond it (outrunning
+    # an object ahead of it, where every place to stop within the horizon is caught)
+    reach = vmax * horizon_s + vmax * vmax / (2.0 * amax)
+    targets.append(p + (reach + 5.0) * dirs)
     if keep is not None:
         targets.append(keep[None])
     tg = np.vstack(targets)
+    far = np.linalg.norm(tg - p, axis=1) > reach
     traj = rollout_targets(p, v, tg, vmax, amax, dt, steps)
     kinds = ["brake"] + ["aside"] * (len(tg) - 1)
     if path_ahead is not None and len(path_ahead) >= 1:
@@ -430,7 +439,18 @@ def escape(
     w = np.arange(1, FREE_SUBSTEPS + 1, dtype=float)[:, None, None, None] / FREE_SUBSTEPS
     pts = full[None, :, :-1] + w * (full[None, :, 1:] - full[None, :, :-1])  # (K, C, T, 2)
     at = np.asarray(free(pts.reshape(-1, 2)), dtype=bool)
-    ok = at.reshape(FREE_SUBSTEPS, len(traj), steps).all(axis=(0, 2))
+    ok = np.asarray(at.reshape(FREE_SUBSTEPS, len(traj), steps).all(axis=(0, 2)), dtype=bool)
+    dash = np.flatnonzero(far & ok[: len(tg)])
+    if len(dash):
+        # a dash ends at speed: the way on until it could stop must be free too
+        end = traj[dash, -1]
+        before = traj[dash, -2] if steps > 1 else np.repeat(p[None], len(dash), axis=0)
+        vel = (end - before) / dt
+        run = np.linalg.norm(vel, axis=1) ** 2 / (2.0 * amax) + 0.5
+        unit = vel / np.maximum(np.linalg.norm(vel, axis=1), 1e-9)[:, None]
+        w = np.linspace(0.0, 1.0, 2 * FREE_SUBSTEPS + 1)[None, :, None]
+        on = end[:, None, :] + w * (run[:, None, None] * unit[:, None, :])
+        ok[dash] = np.asarray(free(on.reshape(-1, 2)), dtype=bool).reshape(len(dash), -1).all(1)
     gaps, contact = gaps_and_contact(traj, discs, own_radius, dt, discount)
     if any(d.extent > 0 for d in discs):
         seen_gaps, seen_contact = gaps_and_contact(traj, [d.seen() for d in discs],
