@@ -376,28 +376,22 @@ class Coordinator:
             return
         if only_from is not None and m.state not in only_from:
             return
-        m = m.model_copy(
-            update={
-                "state": state,
-                "reason": reason,
-                "stamp_ns": self.clock.now_ns(),
-                "seq": m.seq + 1,
-            }
-        )
-        self.missions[mid] = m
-        self.log.append(f"mission {mid} {state}{' (' + reason + ')' if reason else ''}")
-        self._publish_mission(m)
+        self._update_mission(mid, state, reason)
 
     def _amend_reason(self, mid: str, reason: str) -> None:
         """Give an ended mission the reason its robot's event tells (published again)."""
         m = self.missions[mid]
-        if not reason or m.reason == reason:
-            return
-        m = m.model_copy(
-            update={"reason": reason, "stamp_ns": self.clock.now_ns(), "seq": m.seq + 1}
+        if reason and m.reason != reason:
+            self._update_mission(mid, m.state, reason)
+
+    def _update_mission(self, mid: str, state: MissionState, reason: str) -> None:
+        """The mission with this state and reason, stamped now, logged and published."""
+        m = self.missions[mid].model_copy(
+            update={"state": state, "reason": reason, "stamp_ns": self.clock.now_ns(),
+                    "seq": self.missions[mid].seq + 1}
         )
         self.missions[mid] = m
-        self.log.append(f"mission {mid} {m.state} ({reason})")
+        self.log.append(f"mission {mid} {state}{' (' + reason + ')' if reason else ''}")
         self._publish_mission(m)
 
     def _error(self, code: str, message: str, field_name: str | None = None) -> MissionReply:

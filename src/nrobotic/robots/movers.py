@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from nrobotic.robots.kinematics import HolonomicRobot, PathFollower
+from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
 from nrobotic.robots.sensors import Hits, Sweep, nearest_on_discs
 
 Array = npt.NDArray[np.float64]
@@ -417,7 +417,7 @@ def escape(
         targets.append(p + r * dirs)
     # dashes: at full speed the whole horizon, with room to stop beyond it (outrunning
     # an object ahead of it, where every place to stop within the horizon is caught)
-    reach = vmax * horizon_s + vmax * vmax / (2.0 * amax)
+    reach = vmax * horizon_s + stopping_distance(vmax, amax)
     targets.append(p + (reach + 5.0) * dirs)
     if keep is not None:
         targets.append(keep[None])
