@@ -546,3 +546,41 @@ def test_back_on_its_path_after_an_escape_the_robot_does_not_cut_the_corner_it_t
         assert worst >= 0.0, worst
     finally:
         sim.close()
+
+
+def test_a_robot_that_braked_past_its_paths_corner_does_not_cut_it_when_it_goes_on() -> None:
+    """A robot, braking for an object from full speed, slides on past the vertex of its
+    path (which turns north beside a shelf's corner) and stops 6 m beyond it; the
+    object goes. Heading from there for the stretch after the vertex would cut the
+    shelf's corner (warehouse6 r1 did, by 0.42 m): it plans from where it stands."""
+    from shapely.geometry import box
+
+    from nrobotic.robots.kinematics import PathFollower
+
+    sim = Sim(parse_scenario({
+        "name": "slid", "bounds": [0, 0, 90, 70],
+        "obstacles": [{"polygon": [[68, 40], [74, 40], [74, 62], [68, 62]]}],
+        "robots": [{"id": "r", "start": [50, 39], "radius": 0.8, "max_speed": 5.0}],
+        "missions": [{"robot": "r", "goal": [66.6, 60.0]}],
+    }))
+    shelf = box(68, 40, 74, 62)
+    (agent,) = sim.agents
+    try:
+        for _ in range(3):
+            sim.step()
+        path = np.array([[50.0, 39.0], [66.6, 39.0], [66.6, 60.0]])
+        agent.path = path
+        agent.follower = PathFollower(path)
+        agent.follower.rejoin(66.6, 39.0)
+        # stopped where the brake ended, blocked by an object that is gone now
+        agent.robot.x, agent.robot.y, agent.robot.vx, agent.robot.vy = 72.85, 38.8, 0.0, 0.0
+        agent.blocked_since = agent.sim_s() - 1.0
+        agent.state = "blocked"
+        worst = np.inf
+        for _ in range(300):
+            sim.step()
+            worst = min(worst, shelf.distance(Point(agent.robot.x, agent.robot.y)) - 0.8)
+        assert agent.robot.y > 45.0  # on its way north
+        assert worst >= 0.0, worst
+    finally:
+        sim.close()

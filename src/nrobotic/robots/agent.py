@@ -1056,16 +1056,11 @@ class RobotAgent:
             if way_out.kind == "path":
                 return self._capped(self.follower.command(self.robot, dt), stop_at)
             return way_out.command
-        if self._left_path and self.path is not None:
-            # out of a moving object's way, off the path: a straight line back to it
-            # could cut a corner, so plan from here
+        if self._left_path:
+            # out of a moving object's way, off the path
             self._left_path = False
-            off = LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3
-            if not off:
-                self._rejoin_path()
-            elif not self.plan("off the path after a moving object", on_the_move=True):
-                self._stopped_plan = ("off the path after a moving object", None,
-                                      "no path after getting out of a moving object's way")
+            if not self._back_to_path("off the path after a moving object",
+                                      "no path after getting out of a moving object's way"):
                 return self.brake()
         if self._stopped_plan is not None:
             # a plan on the move found nothing within its short budget: stop, then plan
@@ -1119,10 +1114,14 @@ class RobotAgent:
                     return np.zeros(2)
             return self.brake()
         if self.blocked_since is not None:
-            # it went away (a moving object): carry on
+            # it went away (a moving object): carry on, from the path (braking from speed,
+            # the robot slid on along its heading, past a turn of the path maybe)
             self.blocked_since = None
             self.still_since = None
             self.state = "moving"
+            if not self._back_to_path("off the path after braking",
+                                      "no path after braking for an object"):
+                return self.brake()
         # other robots
         if (
             self.aside and self.path is not None
@@ -1154,6 +1153,21 @@ class RobotAgent:
                 self.hold_since = None
                 self.state = "moving"
         return self._capped(self.follower.command(self.robot, dt), stop_at)
+
+    def _back_to_path(self, reason: str, failure: str) -> bool:
+        """Go on along the path from where the robot is, after it left it (False: no
+        path yet, brake). Near it, from its stretch nearest the robot; further off, a
+        straight line back to it could cut a corner (warehouse6: a shelf's, by 0.42 m,
+        after a brake from 5 m/s slid 6 m past a turn of the path), so plan from here."""
+        if self.path is None:
+            return True
+        if LineString(self.path).distance(Point(self.robot.x, self.robot.y)) <= 0.3:
+            self._rejoin_path()
+            return True
+        if self.plan(reason, on_the_move=True):
+            return True
+        self._stopped_plan = (reason, None, failure)
+        return False
 
     def _rejoin_path(self) -> None:
         """Follow the path on from its stretch nearest the robot. Out of a moving object's
