@@ -132,6 +132,26 @@ def test_kalman_track_pins_the_line_of_sight_speed_despite_sonar_spread() -> Non
     assert trk.cov[2, 2] < trk.cov[3, 3]
 
 
+def test_a_fitted_tracks_size_is_not_blown_up_by_a_group_the_fit_cannot_explain() -> None:
+    """A forklift fitted at 1.5 m, then one sweep's returns of it and of a shelf's
+    corner beside it, linked into one group no disc explains (its radius the returns'
+    spread, 5.8 m; traced in warehouse6, where the whole main aisle then seemed
+    taken and the escape flipped between ways out). The track keeps the size its
+    fits gave; a track never fitted takes the spread, as before."""
+    tracks = MoverTracks(memory_s=1.0)
+    face = np.array([0.0, 0.0])
+    for k in range(3):
+        tracks.update(0.1 * k, [Sighting(20.0 - 0.3 * k, 0.0, 1.5, np.eye(2) * 0.04,
+                                         face=face, face_cov=np.eye(2) * 0.01)])
+    tracks.update(0.3, [Sighting(19.2, 3.0, 5.8, np.eye(2) * 2.0)])
+    (trk,) = tracks.tracks
+    assert trk.radius < 2.0, trk.radius
+    unfitted = MoverTracks(memory_s=1.0)
+    for k in range(3):
+        unfitted.update(0.1 * k, [Sighting(20.0 - 0.3 * k, 0.0, 1.5, np.eye(2) * 0.04)])
+    unfitted.update(0.3, [Sighting(19.2, 3.0, 5.8, np.eye(2) * 2.0)])
+    assert unfitted.tracks[0].radius >= 5.8
+
 def test_escape_puts_other_robots_first() -> None:
     """The way out of a moving object's path that another robot is driving into is not
     taken while one that keeps clear of every robot exists."""
@@ -637,7 +657,6 @@ def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> 
     t = 0.1 * np.arange(1, 41)
     forklift = np.column_stack([76.9 + 3.0 * t, np.full_like(t, 36.0)])
     assert (np.linalg.norm(traj - forklift, axis=1) - 2.0 - 0.8).min() > 0.2
-
 
 def test_an_escape_keeps_to_free_space_between_the_steps_of_its_rollout() -> None:
     """Random rooms of posts (discs grown by the robot's radius) round a fast robot,

@@ -93,6 +93,8 @@ class Track:
     #: depth behind it is not): whether the object moves along the line of sight
     face_state: Array | None = None
     face_cov: Array | None = None
+    #: a disc was fitted to a sighting of it (one with a ``face``): its size is the fits'
+    fitted: bool = False
 
     @property
     def velocity(self) -> Array:
@@ -135,7 +137,12 @@ class Track:
                 self.face_state, self.face_cov, dt, s.face, s.face_cov, accel_sigma)
         self.t = self.last_seen = t
         self.hits += 1
-        self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
+        # a group no disc explains (its radius the returns' spread) can hold returns of
+        # something beside the object, a shelf's corner: it says nothing of the size of
+        # an object fitted before
+        if s.face is not None or not self.fitted:
+            self.radius = max(s.radius, 0.7 * self.radius + 0.3 * s.radius)
+        self.fitted = self.fitted or s.face is not None
 
 
 def _predict(x: Array, p: Array, dt: float, accel_sigma: float) -> tuple[Array, Array]:
@@ -213,7 +220,8 @@ class MoverTracks:
             cov = np.zeros((4, 4))
             cov[:2, :2] = s.cov
             cov[2:, 2:] = np.eye(2) * v0
-            trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t)
+            trk = Track(s.radius, np.array([s.x, s.y, 0.0, 0.0]), cov, t, t,
+                        fitted=s.face is not None)
             trk.start_face(s)
             kept.append(trk)
         self.tracks = kept
