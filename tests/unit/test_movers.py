@@ -658,6 +658,40 @@ def test_an_escape_short_of_the_full_margin_keeps_clear_of_the_seen_object() -> 
     forklift = np.column_stack([76.9 + 3.0 * t, np.full_like(t, 36.0)])
     assert (np.linalg.norm(traj - forklift, axis=1) - 2.0 - 0.8).min() > 0.2
 
+
+def test_when_every_way_out_touches_the_latest_contact_beats_ending_out_of_the_way() -> None:
+    """A robot in warehouse6's main aisle, a forklift 6 m east coming at it, another
+    robot 11 m west (warehouse6 r1, traced). The forklift's way (its disc, 1.8 m bigger
+    than the part seen) covers the whole aisle and every way out touches that disc;
+    the only one ending out of the way leads south-east past the forklift's front.
+    Ending out of the way counts only among ways out that keep clear of the part
+    seen: the robot flees west and north instead, and the true forklift passes clear
+    (the way past its front met it, 1.0 m deep)."""
+    shelves = shapely.union_all([shapely.box(x, y, x + 6, y + 22)
+                                 for x in (36, 52, 68) for y in (10, 40)])
+    grown = shelves.buffer(0.8)
+    shapely.prepare(grown)
+
+    def free(q: np.ndarray) -> np.ndarray:
+        return ~shapely.contains_xy(grown, q[:, 0], q[:, 1])
+
+    p, v = np.array([56.31, 36.08]), np.array([-1.25, 0.18])
+    extent = 1.8
+    d = Disc(62.7, 35.8, -3.3, 0.0, 2.2 + extent, 0.15, 1e9, True, 0.3, extent)
+    way = LineString([(d.x, d.y), (d.x + 8 * d.vx, d.y + 8 * d.vy)]).buffer(d.radius + 0.2)
+
+    def out_of_way(q: np.ndarray) -> np.ndarray:
+        return ~shapely.dwithin(way, shapely.points(q), 0.8)
+
+    robots = [Disc(45.5, 36.6, 0.1, -0.3, 1.0, 1.0, 2.0)]
+    out = escape(p, v, None, [d], free, 0.8, 5.0, 2.0, 1.0, horizon_s=4.0,
+                 prefer_end=out_of_way, robots=robots)
+    assert out.target is not None and out.target[0] < p[0], out
+    traj = rollout_targets(p, v, out.target[None], 5.0, 2.0, 0.1, 40)[0]
+    t = 0.1 * np.arange(1, 41)
+    forklift = np.column_stack([63.18 - 3.0 * t, np.full_like(t, 36.0)])
+    assert (np.linalg.norm(traj - forklift, axis=1) - 2.0 - 0.8).min() > 0.5
+
 def test_an_escape_keeps_to_free_space_between_the_steps_of_its_rollout() -> None:
     """Random rooms of posts (discs grown by the robot's radius) round a fast robot,
     with an object coming at it: the way out chosen, rolled out at the agent's 20 Hz

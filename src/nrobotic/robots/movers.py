@@ -477,8 +477,12 @@ def escape(
     # how far each candidate keeps clear: 0 of the discs, 1 of what was seen of the
     # objects only, 2 of neither
     tier = np.where(gaps >= 0, 0, np.where(seen_gaps >= 0, 1, 2))
-    if prefer_end is not None and ok.any():
-        # ending in a good place counts among the candidates that keep clear best
+    if prefer_end is not None and ok.any() and tier[ok].min() < 2:
+        # ending in a good place counts among the candidates that keep clear best, if
+        # they keep clear at least of what was seen of the objects: when every
+        # candidate touches, the latest contact counts, wherever it ends (traced: with
+        # the whole main aisle in a forklift's way, the one way out ending out of it
+        # led past the forklift's front, and the robot met it there)
         good = np.asarray(prefer_end(traj[:, -1]), dtype=bool)
         best = ok & (tier == tier[ok].min())
         if (good & best).any():
