@@ -584,3 +584,44 @@ def test_a_robot_that_braked_past_its_paths_corner_does_not_cut_it_when_it_goes_
         assert worst >= 0.0, worst
     finally:
         sim.close()
+
+
+def test_a_robot_stops_short_of_a_known_lane_and_looks_along_it_before_crossing() -> None:
+    """A lane where a moving object was seen driving runs across the robot's way (as a
+    main aisle across a cross-aisle, whose shelves hide what comes along it). The robot
+    stops short of it, by its radius and more, stands there ``lane_look_s``, then
+    crosses; without the lane it drives straight through."""
+    scn = {
+        "name": "lane", "bounds": [0, 0, 40, 40],
+        "robots": [{"id": "r", "start": [20, 4], "radius": 0.8, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [20, 36]}],
+    }
+
+    def drive(lane: bool) -> tuple[float, float, float]:
+        """Time stood still between y 8 and 30, where, and the top speed."""
+        sim = Sim(parse_scenario(scn))
+        (agent,) = sim.agents
+        if lane:
+            for x in range(1, 40):
+                agent.lanes.add(float(x), 20.0, 3.0, 0.0, 3.0)
+        stood, least_y_stood, top = 0.0, math.inf, 0.0
+        try:
+            for _ in range(1200):
+                sim.step()
+                if agent.mission is None:
+                    break
+                top = max(top, agent.robot.speed)
+                if agent.robot.speed < 0.05 and 8.0 < agent.robot.y < 30.0:
+                    stood += DT
+                    least_y_stood = min(least_y_stood, agent.robot.y)
+            assert agent.mission is None and agent.state == "arrived"
+        finally:
+            sim.close()
+        return stood, least_y_stood, top
+
+    stood, at, _ = drive(lane=True)
+    assert stood >= 1.0 - 1e-9, stood
+    # short of the lane (its edge at y 17) by the robot's radius at least
+    assert 14.5 < at < 17.0 - 0.8, at
+    stood, _, top = drive(lane=False)
+    assert stood == 0.0 and top > 1.0

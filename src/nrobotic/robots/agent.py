@@ -145,6 +145,11 @@ class AgentOptions(BaseModel):
         description="plans keep out of the lanes where moving objects were seen driving, cut "
         "into dashes this long with gaps to cross them through (0: off), metres",
     )
+    lane_look_s: float = Field(
+        default=1.0, ge=0,
+        description="before driving into a lane where moving objects were seen driving, the "
+        "robot stops short of it and looks along it this long (0: it does not stop), s",
+    )
     share_movers: bool = Field(
         default=True,
         description="publish the moving objects this robot tracks and use the other robots'",
@@ -315,6 +320,10 @@ class RobotAgent:
         self.lanes = Lanes()
         self._last_lane_plan = -1e9
         self._way_hold = False
+        #: since when the robot stands at the edge of a lane ahead, looking along it; and
+        #: until when it may drive into that lane (it looked)
+        self._lane_look_since: float | None = None
+        self._lane_cleared_until = -1e9
         self._escaping = False
         self._left_path = False
         self._escape_target: Array | None = None
@@ -1048,6 +1057,9 @@ class RobotAgent:
         discs = self._mover_discs()
         self._keep_to_lane_crossings(t, discs)
         stop_at = self._keep_off_mover_ways(t, discs)
+        at_lane = self._look_before_lanes(t)
+        if at_lane is not None:
+            stop_at = at_lane if stop_at is None else min(stop_at, at_lane)
         way_out = self.mover_keep_out(stop_at, discs)
         if way_out is not None:
             if self.state != "yielding":
@@ -1532,6 +1544,55 @@ class RobotAgent:
             return
         self._last_lane_plan = t
         self.plan_later("the path runs along a moving object's lane", lanes_only=True)
+
+    def _look_before_lanes(self, t: float) -> float | None:
+        """How far along its path the robot may go before a lane it is about to drive
+        into (metres), or None for no limit.
+
+        A lane (:class:`Lanes`, where moving objects were seen driving) often runs
+        along a main aisle that a robot enters from a cross-aisle, where shelves hide
+        what comes along it until the robot is nearly in it (warehouse6: a robot driving
+        up a cross-aisle at 4 m/s first saw the forklift coming along the main aisle
+        8 m off, too late to stop short of it). So the robot stops short of the lane
+        (by its radius and 0.3 m) and stands there ``lane_look_s``, its sonar looking
+        along the lane, before it drives in; the moving-object rules deal with what it
+        sees. Within a lane already, it goes on."""
+        o = self.opts
+        if o.lane_look_s <= 0 or len(self.lanes) == 0:
+            return None
+        strips = self.lanes.strips()
+        if not strips:
+            return None
+        near = self.radius + 0.3
+        p = Point(self.robot.x, self.robot.y)
+        if t <= self._lane_cleared_until or any(g.distance(p) <= near for g in strips):
+            # looked already, or in a lane: on until out of it
+            self._lane_look_since = None
+            if any(g.distance(p) <= near for g in strips):
+                self._lane_cleared_until = t + 1.0
+            return None
+        ahead = self.ahead(stopping_distance(self.spec.max_speed, self.spec.max_accel) + 3.0)
+        if ahead is None or ahead.length < 1e-6:
+            self._lane_look_since = None
+            return None
+        n = max(int(ahead.length / 0.25), 1)
+        pts = shapely.line_interpolate_point(ahead, np.linspace(0.0, ahead.length, n + 1))
+        into = np.zeros(len(pts), dtype=bool)
+        for g in strips:
+            into |= np.asarray(shapely.dwithin(g, pts, near), dtype=bool)
+        if not into.any():
+            self._lane_look_since = None
+            return None
+        first = float(np.argmax(into)) * float(ahead.length) / n
+        if first <= 0.6 and self.robot.speed < 0.05:
+            # standing at the lane's edge: look along it, then drive in
+            if self._lane_look_since is None:
+                self._lane_look_since = t
+            if t - self._lane_look_since >= o.lane_look_s:
+                self._lane_look_since = None
+                self._lane_cleared_until = t + 3.0
+                return None
+        return max(first - 0.25, 0.0)
 
     def _release_way_hold(self) -> None:
         if self._way_hold:
