@@ -597,6 +597,8 @@ def test_a_robot_stops_short_of_a_known_lane_and_looks_along_it_before_crossing(
         "missions": [{"robot": "r", "goal": [20, 36]}],
     }
 
+    looked: list[bool] = []
+
     def drive(lane: bool) -> tuple[float, float, float]:
         """Time stood still between y 8 and 30, where, and the top speed."""
         sim = Sim(parse_scenario(scn))
@@ -615,6 +617,8 @@ def test_a_robot_stops_short_of_a_known_lane_and_looks_along_it_before_crossing(
                     stood += DT
                     least_y_stood = min(least_y_stood, agent.robot.y)
             assert agent.mission is None and agent.state == "arrived"
+            looked.append(any(e.reason.startswith("looking along")
+                              for e in sim.data.events.get("r", [])))
         finally:
             sim.close()
         return stood, least_y_stood, top
@@ -625,3 +629,4 @@ def test_a_robot_stops_short_of_a_known_lane_and_looks_along_it_before_crossing(
     assert 14.5 < at < 17.0 - 0.8, at
     stood, _, top = drive(lane=False)
     assert stood == 0.0 and top > 1.0
+    assert looked == [True, False]  # told as a "yielding" event

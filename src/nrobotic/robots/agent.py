@@ -1084,7 +1084,8 @@ class RobotAgent:
             if not self.plan(reason, trigger):
                 self._fail(failure)
                 return np.zeros(2)
-        if self.state == "yielding" and self.hold_since is None and not self._way_hold:
+        if (self.state == "yielding" and self.hold_since is None and not self._way_hold
+                and self._lane_look_since is None):
             self.state = "moving"
         # B: a sensed object blocks the path ahead
         blocker = self.blocking_object(objects)
@@ -1565,11 +1566,11 @@ class RobotAgent:
             return None
         near = self.radius + 0.3
         p = Point(self.robot.x, self.robot.y)
-        if t <= self._lane_cleared_until or any(g.distance(p) <= near for g in strips):
-            # looked already, or in a lane: on until out of it
+        if any(g.distance(p) <= near for g in strips):
+            self._lane_cleared_until = t + 1.0
+        if t <= self._lane_cleared_until:
+            # in a lane, or looked along it: on until out of it
             self._lane_look_since = None
-            if any(g.distance(p) <= near for g in strips):
-                self._lane_cleared_until = t + 1.0
             return None
         ahead = self.ahead(stopping_distance(self.spec.max_speed, self.spec.max_accel) + 3.0)
         if ahead is None or ahead.length < 1e-6:
@@ -1588,10 +1589,14 @@ class RobotAgent:
             # standing at the lane's edge: look along it, then drive in
             if self._lane_look_since is None:
                 self._lane_look_since = t
+                self.state = "yielding"
+                self.event("yielding", "looking along a moving object's lane before driving in")
             if t - self._lane_look_since >= o.lane_look_s:
                 self._lane_look_since = None
                 self._lane_cleared_until = t + 3.0
                 return None
+        else:
+            self._lane_look_since = None
         return max(first - 0.25, 0.0)
 
     def _release_way_hold(self) -> None:
