@@ -1480,15 +1480,10 @@ class RobotAgent:
                 self._release_way_hold()
                 return None
         # how far along the path the first way begins
-        n = max(int(ahead.length / 0.25), 1)
-        pts = shapely.line_interpolate_point(ahead, np.linspace(0.0, ahead.length, n + 1))
-        inside = np.zeros(len(pts), dtype=bool)
-        for w in crossing:
-            inside |= np.asarray(shapely.intersects(w, pts), dtype=bool)
-        if not inside.any():
+        first = _first_along(ahead, crossing)
+        if first is None:
             self._release_way_hold()
             return None
-        first = float(np.argmax(inside)) * float(ahead.length) / n
         # short enough that, standing there, the object's disc passes ``robot_margin``
         # off (and the disc's growth over the escape horizon)
         stop_at = max(first - self.radius - self.opts.robot_margin - 0.5, 0.0)
@@ -1573,18 +1568,10 @@ class RobotAgent:
             self._lane_look_since = None
             return None
         ahead = self.ahead(stopping_distance(self.spec.max_speed, self.spec.max_accel) + 3.0)
-        if ahead is None or ahead.length < 1e-6:
+        first = None if ahead is None else _first_along(ahead, strips, near)
+        if first is None:
             self._lane_look_since = None
             return None
-        n = max(int(ahead.length / 0.25), 1)
-        pts = shapely.line_interpolate_point(ahead, np.linspace(0.0, ahead.length, n + 1))
-        into = np.zeros(len(pts), dtype=bool)
-        for g in strips:
-            into |= np.asarray(shapely.dwithin(g, pts, near), dtype=bool)
-        if not into.any():
-            self._lane_look_since = None
-            return None
-        first = float(np.argmax(into)) * float(ahead.length) / n
         if first <= 0.6 and self.robot.speed < 0.05:
             # standing at the lane's edge: look along it, then drive in
             if self._lane_look_since is None:
@@ -1891,6 +1878,22 @@ def _clusters(
             continue
         out.append(Sighting(float(c[0]), float(c[1]), r, _with_floor(cov, los, dist, floor)))
     return out
+
+
+def _first_along(
+    line: LineString, geoms: list[Polygon], within: float = 0.0, step: float = 0.25
+) -> float | None:
+    """How far along ``line`` (metres, to ``step``) it first comes within ``within`` of
+    one of ``geoms`` (touches one, at 0); None if it never does."""
+    n = max(int(line.length / step), 1)
+    pts = shapely.line_interpolate_point(line, np.linspace(0.0, line.length, n + 1))
+    hit = np.zeros(len(pts), dtype=bool)
+    for g in geoms:
+        hit |= np.asarray(
+            shapely.dwithin(g, pts, within) if within > 0 else shapely.intersects(g, pts),
+            dtype=bool,
+        )
+    return float(np.argmax(hit)) * float(line.length) / n if hit.any() else None
 
 
 def _with_floor(cov: Array, los: Array, dist: float, floor: float) -> Array:
