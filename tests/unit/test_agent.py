@@ -149,6 +149,9 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
     sim = Sim(scn)
     try:
         agent = sim.agents[0]
+        # the way rule alone: the lane the told object drives would, going on along
+        # the corridor, have the robot wait for it by the other rules first
+        agent.opts = agent.opts.model_copy(update={"lane_extend": False})
         passed = None
         worst = math.inf
         for k in range(int(60 / DT)):

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from shapely.geometry import LineString, Point
+import shapely
+from shapely.geometry import LineString, Point, box
+from shapely.geometry.base import BaseGeometry
 
 from nrobotic.bus import MemoryBus
 from nrobotic.config import ManualClock
@@ -113,3 +115,101 @@ def test_robot_learns_a_lane_from_sure_tracks_and_replans_to_cross_it() -> None:
     agent.robot.x, agent.robot.y = 40.0, 10.0
     assert agent.plan("from inside the lane")
     assert Point(40.0, 10.0).distance(Point(*agent.path[0])) < 1e-6
+
+
+def _walls(*boxes: tuple[float, float, float, float]) -> BaseGeometry:
+    """A 100 x 40 hall's outline and the given boxes, as the lanes' walls."""
+    return shapely.union_all([box(0, 0, 100, 40).exterior, *(box(*b) for b in boxes)])
+
+
+def test_a_straight_lane_goes_on_along_its_heading_up_to_the_walls() -> None:
+    """Seen over 8 m of an aisle, a lane covers the aisle from the hall's west wall to
+    the shelf across its east end, cut as the seen part is."""
+    lanes = Lanes()
+    for x in np.arange(40.0, 48.0, 1.0):
+        lanes.add(float(x), 20.0 + 0.2 * np.sin(x), 3.0, 0.0, 2.0)
+    seen = [d.bounds for d in lanes.dashes(6.0, 3.0)]
+    (strip,) = lanes.strips()
+    assert strip.bounds[0] > 38.0 and strip.bounds[2] < 50.0
+    # shelves north and south of the aisle, and one across its east end at x 80
+    lanes.bound(1, _walls((10, 0, 70, 17), (10, 23.5, 70, 40), (80, 10, 86, 30)))
+    (strip,) = lanes.strips()
+    x0, y0, x1, y1 = strip.bounds
+    assert x0 < 0.5 and 79.0 < x1 <= 80.0 + 1e-9, strip.bounds
+    assert 17.5 < y0 < y1 < 22.5
+    dashes = lanes.dashes(6.0, 3.0)
+    assert len(dashes) >= 8
+    # the seen part's dashes stay where they were; those beyond keep their period
+    assert all(any(abs(d.bounds[0] - b[0]) < 1e-6 for d in dashes) for b in seen)
+    starts = sorted(d.bounds[0] for d in dashes if d.bounds[0] > 50.0)
+    assert np.allclose(np.diff(starts), 9.0)
+    gaps = [x for x in np.arange(1.0, 79.0, 0.25)
+            if not any(LineString([(x, 17.0), (x, 23.0)]).intersects(d) for d in dashes)]
+    assert max(np.diff(gaps)) < 7.5  # a gap to cross through all along
+    # a shelf right across the seen end: nothing goes on that way
+    lanes.bound(2, _walls((10, 0, 70, 17), (10, 23.5, 70, 40), (48.5, 10, 52, 30)))
+    (strip,) = lanes.strips()
+    assert strip.bounds[2] < 48.7 and strip.bounds[0] < 0.5
+    # no walls: the lane as seen
+    lanes.bound(None, None)
+    assert [d.bounds for d in lanes.dashes(6.0, 3.0)] == seen
+
+
+def test_a_bent_lane_is_not_extended() -> None:
+    """A cart seen going round a corner: its mean heading is no heading it drives."""
+    lanes = Lanes()
+    for x in np.arange(40.0, 50.0, 1.0):
+        lanes.add(float(x), 20.0, 3.0, 0.0, 1.5)
+    for y in np.arange(21.0, 30.0, 1.0):
+        lanes.add(50.0, float(y), 0.0, 3.0, 1.5)
+    before = [s.bounds for s in lanes.strips()]
+    lanes.bound(1, _walls((0, 0, 47, 17), (53, 0, 100, 17), (0, 23.5, 47, 40)))
+    assert [s.bounds for s in lanes.strips()] == before
+
+
+def test_a_lane_in_an_open_hall_is_where_it_was_seen() -> None:
+    """Nothing flanks it: a cart in an open hall may turn anywhere."""
+    lanes = Lanes()
+    for x in np.arange(40.0, 48.0, 1.0):
+        lanes.add(float(x), 20.0, 3.0, 0.0, 2.0)
+    before = [s.bounds for s in lanes.strips()]
+    lanes.bound(1, _walls((10, 0, 70, 17)))  # a wall on one side only
+    assert [s.bounds for s in lanes.strips()] == before
+    lanes.bound(2, _walls((10, 0, 70, 17), (10, 23.5, 70, 40)))
+    assert lanes.strips()[0].bounds[2] > 99.0
+
+
+def test_a_robot_knows_the_whole_aisle_for_a_lane_from_a_few_metres_of_it() -> None:
+    """The agent's lanes go on up to the map's known obstacles, unless told not to."""
+    scn = parse_scenario({
+        "name": "aisle", "bounds": [0, 0, 60, 20],
+        "obstacles": [{"polygon": [[10, 0], [50, 0], [50, 6], [10, 6]]},
+                      {"polygon": [[10, 14], [50, 14], [50, 20], [10, 20]]}],
+        "robots": [{"id": "a", "start": [4, 7], "radius": 0.5, "max_speed": 3.0}],
+    })
+    agent = RobotAgent(MemoryBus(), scn, scn.fleet()[0], Keys(), ManualClock(),
+                       AgentOptions(planner="visibility"))
+    for x in np.arange(20.0, 28.0, 1.0):
+        agent.lanes.add(float(x), 10.0, 3.0, 0.0, 2.0)
+    (strip,) = agent.lanes_on_map().strips()
+    assert strip.contains(Point(2.0, 10.0)) and strip.contains(Point(58.0, 10.0))
+    agent.opts = agent.opts.model_copy(update={"lane_extend": False})
+    (strip,) = agent.lanes_on_map().strips()
+    assert not strip.contains(Point(40.0, 10.0))
+
+
+def test_stretches_of_one_aisle_seen_apart_are_one_lane_with_one_set_of_gaps() -> None:
+    """A forklift seen on two stretches of an aisle, far apart: going on along the
+    aisle, each stretch's dashes would fill the other's gaps; as one lane they keep
+    a gap to cross through every few metres."""
+    lanes = Lanes()
+    for x in np.arange(10.0, 16.0, 1.0):
+        lanes.add(float(x), 20.0, 3.0, 0.0, 2.0)
+    for x in np.arange(64.3, 71.0, 1.0):  # out of phase with the first stretch
+        lanes.add(float(x), 20.4, -3.0, 0.1, 2.0)
+    lanes.bound(1, _walls((0, 0, 100, 17), (0, 23.5, 100, 40)))
+    assert len(lanes.strips()) == 1
+    dashes = lanes.dashes(6.0, 3.0)
+    gaps = [x for x in np.arange(1.0, 99.0, 0.25)
+            if not any(LineString([(x, 17.0), (x, 23.0)]).intersects(d) for d in dashes)]
+    assert gaps and max(np.diff(gaps)) < 7.5 and gaps[0] < 8.0 and gaps[-1] > 92.0

@@ -150,6 +150,12 @@ class AgentOptions(BaseModel):
         description="before driving into a lane where moving objects were seen driving, the "
         "robot stops short of it and looks along it this long (0: it does not stop), s",
     )
+    lane_extend: bool = Field(
+        default=True,
+        description="a straight lane in a corridor (known obstacles on both sides) goes on "
+        "along its heading, both ways, as far as the map's known obstacles and bounds leave "
+        "room for the moving object",
+    )
     share_movers: bool = Field(
         default=True,
         description="publish the moving objects this robot tracks and use the other robots'",
@@ -1436,7 +1442,7 @@ class RobotAgent:
                 # second or two before its motion is sure, and a robot that drove on
                 # into the aisle meanwhile met it there)
                 if lanes is None:
-                    lanes = self.lanes.strips() if o.lane_dash_m > 0 else []
+                    lanes = self.lanes_on_map().strips() if o.lane_dash_m > 0 else []
                 c = Point(d.x, d.y)
                 reach = max(math.hypot(d.vx, d.vy), o.mover_speed) * span
                 for lane in lanes:
@@ -1494,6 +1500,15 @@ class RobotAgent:
             self.event("yielding", "holding before a moving object's way")
         return stop_at
 
+    def lanes_on_map(self) -> Lanes:
+        """The lanes, each straight one in a corridor going on along its heading up to
+        the map's known obstacles or bounds (``lane_extend``, :meth:`Lanes.bound`)."""
+        if self.opts.lane_extend:
+            self.lanes.bound(("map", self.map_msg.version), self._surveyed())
+        else:
+            self.lanes.bound(None, None)
+        return self.lanes
+
     def lane_gap_m(self) -> float:
         """Width of the gaps between a lane's dashes: room for this robot to cross,
         with the planned clearance each side and a metre to spare."""
@@ -1504,7 +1519,7 @@ class RobotAgent:
         its goal lies in (a plan must start and end somewhere)."""
         if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
             return []
-        dashes = self.lanes.dash_array(self.opts.lane_dash_m, self.lane_gap_m())
+        dashes = self.lanes_on_map().dash_array(self.opts.lane_dash_m, self.lane_gap_m())
         return list(dashes[self._lane_dashes_kept(dashes)])
 
     def _lane_dashes_kept(self, dashes: npt.NDArray[np.object_]) -> npt.NDArray[np.bool_]:
@@ -1528,7 +1543,7 @@ class RobotAgent:
                 self.lanes.add(d.x, d.y, d.vx, d.vy, d.radius)
         if t - self._last_lane_plan < 2.0 or len(self.lanes) == 0:
             return
-        dashes = self.lanes.dash_array(self.opts.lane_dash_m, self.lane_gap_m())
+        dashes = self.lanes_on_map().dash_array(self.opts.lane_dash_m, self.lane_gap_m())
         if len(dashes) == 0:
             return
         ahead = self.ahead(self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead())
@@ -1556,7 +1571,7 @@ class RobotAgent:
         o = self.opts
         if o.lane_look_s <= 0 or len(self.lanes) == 0:
             return None
-        strips = self.lanes.strips()
+        strips = self.lanes_on_map().strips()
         if not strips:
             return None
         near = self.radius + 0.3
