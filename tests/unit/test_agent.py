@@ -14,6 +14,7 @@ from shapely.geometry import LineString, Point, Polygon
 
 from nrobotic.messages import MoversMsg, MoverTrack, encode
 from nrobotic.planner.scenario import load_scenario, parse_scenario
+from nrobotic.planner.world import path_length
 from nrobotic.platform.simrun import DT, FleetSim
 from nrobotic.robots.groundtruth import GroundTruth
 from nrobotic.robots.movers import rollout_targets
@@ -112,9 +113,12 @@ def test_shared_way_of_a_moving_object_is_planned_round() -> None:
     })
     sim = Sim(scn)
     try:
+        agent = sim.agents[0]
+        # any plan round the way is taken (the one round its far end is a detour of
+        # some 25 m, more than 12 s of driving at the 1 m/s it sets out with)
+        agent.opts = agent.opts.model_copy(update={"way_detour_s": 0.0})
         for _ in range(10):
             sim.step()
-        agent = sim.agents[0]
         assert sim.data.plans["r"], "no first plan"
         checked = 0
         for k in range(20):
@@ -172,6 +176,42 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
         assert worst > 1.0
     finally:
         sim.close()
+
+
+def test_a_way_driven_round_only_by_a_long_detour_is_waited_for() -> None:
+    """An object far along the hall's one crossing line, coming: the only plan round
+    its way goes behind it, 60 m back. Waiting at the way for it to pass costs less,
+    so the robot keeps its path and holds short of the way; told to take any plan
+    round a way (``way_detour_s`` 0), it drives the detour."""
+    from nrobotic.robots.movers import Disc
+
+    scn = parse_scenario({
+        "name": "long-way", "bounds": [0, 0, 104, 40],
+        "robots": [{"id": "r", "start": [100, 5], "radius": 0.5, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [100, 35]}],
+    })
+    for detour_s, kept in ((12.0, True), (0.0, False)):
+        sim = Sim(scn)
+        try:
+            agent = sim.agents[0]
+            agent.opts = agent.opts.model_copy(update={"way_detour_s": detour_s})
+            sim.step()
+            assert agent.path is not None
+            before, length = agent.plan_no, path_length(agent.path)
+            coming = Disc(40.0, 20.0, 3.0, 0.0, 1.0, sure=True)
+            (way,) = agent.mover_ways([coming])
+            assert way.intersects(LineString(agent.path))
+            stop_at = agent._keep_off_mover_ways(sim.agents[0].sim_s(), [coming])
+            if kept:
+                assert agent.plan_no == before
+                # short of the way, by the robot's radius at least
+                assert stop_at is not None and stop_at < 15.0 - agent.radius
+            else:
+                assert agent.plan_no == before + 1
+                assert not LineString(agent.path).intersects(way)
+                assert path_length(agent.path) > length + 60.0
+        finally:
+            sim.close()
 
 
 def test_the_way_of_an_object_not_sure_yet_is_its_lane_either_way() -> None:

@@ -140,6 +140,12 @@ class AgentOptions(BaseModel):
         description="a moving object's way: where its motion takes it in this time, kept "
         "out of when planning (0: off), s",
     )
+    way_detour_s: float = Field(
+        default=12.0, ge=0,
+        description="a plan round a moving object's way is taken only if it is at most this "
+        "much driving (at the cruising speed) longer than the path ahead; else the robot "
+        "holds before the way until it clears (0: any plan round it is taken), s",
+    )
     lane_dash_m: float = Field(
         default=6.0, ge=0,
         description="plans keep out of the lanes where moving objects were seen driving, cut "
@@ -219,6 +225,8 @@ class _PlanJob:
     budget: float
     mission_id: str
     plan_no: int
+    #: a path longer than this is not adopted (a tentative plan's detour limit), metres
+    max_length: float = math.inf
     future: Future[_Found | None] | None = None
 
 
@@ -585,10 +593,11 @@ class RobotAgent:
 
     def plan_later(
         self, reason: str, keep_out: list[BaseGeometry] | None = None,
-        lanes_only: bool = False,
+        lanes_only: bool = False, max_length: float = math.inf,
     ) -> bool:
         """Start a tentative plan (:meth:`plan` with ``keep_out`` or ``lanes_only``: the
-        robot keeps its path unless one is found) on the planner thread. The control
+        robot keeps its path unless one is found, no longer than ``max_length``) on the
+        planner thread. The control
         loop goes on meanwhile and adopts the path at the first tick after it is found
         (:meth:`_collect_plan`); made inline (a manual clock), it is adopted at once,
         as :meth:`plan` would. False if a plan is running already or none could be
@@ -598,6 +607,7 @@ class RobotAgent:
         job = self._plan_job(reason, None, keep_out, True, lanes_only)
         if job is None:
             return False
+        job.max_length = max_length
         job.future = self._planner_pool.submit(self._solve, job)
         self._job = job
         self._collect_plan()
@@ -712,7 +722,7 @@ class RobotAgent:
         return None
 
     def _finish_plan(self, job: _PlanJob, found: _Found | None) -> bool:
-        if found is None:
+        if found is None or path_length(found[0]) > job.max_length:
             return False
         pts, _world, planner, ms = found
         if job.tentative:
@@ -1414,6 +1424,11 @@ class RobotAgent:
                             self.opts.mover_extent))
         return out
 
+    def cruise_speed(self) -> float:
+        """The speed the robot drives at now (its top speed, capped by what its sonar
+        sees ahead), half a metre a second at least, for times to get somewhere."""
+        return max(min(self.spec.max_speed, self.sight_speed), 0.5)
+
     def mover_ways(
         self, discs: list[Disc] | None = None, standing_in: bool = False
     ) -> list[Polygon]:
@@ -1429,7 +1444,7 @@ class RobotAgent:
         if o.mover_way_s <= 0:
             return []
         p = Point(self.robot.x, self.robot.y)
-        cruise = max(min(self.spec.max_speed, self.sight_speed), 0.5)
+        cruise = self.cruise_speed()
         out: list[Polygon] = []
         lanes: list[Polygon] | None = None
         for d in self._mover_discs() if discs is None else discs:
@@ -1464,9 +1479,11 @@ class RobotAgent:
         """How far along its path the robot may still go (metres), or None for no limit.
 
         When a moving object's way crosses the path ahead, the robot plans round it
-        (tried at most once a second, ``plan(keep_out=...)``); while no such plan
-        exists it goes on only to a stop short of the way (by its radius,
-        ``robot_margin`` and half a metre), and holds there."""
+        (tried at most once a second, ``plan(keep_out=...)``), taking the plan only if
+        it is no more than ``way_detour_s`` of driving longer than the path ahead (a
+        way far along an aisle is waited for sooner than driven round by the aisle's
+        other end); while no such plan exists it goes on only to a stop short of the
+        way (by its radius, ``robot_margin`` and half a metre), and holds there."""
         ways = self.mover_ways(discs)
         reach = self.spec.max_speed * self.opts.mover_horizon_s + self.lookahead()
         ahead = self.ahead(reach)
@@ -1481,7 +1498,13 @@ class RobotAgent:
             # adopted at once (made inline) or at a later tick, it keeps out of the ways
             self._last_way_plan = t
             before = self.plan_no
-            self.plan_later("a moving object's way crosses the path", keep_out=ways)
+            longest = math.inf
+            if self.opts.way_detour_s > 0:
+                rest = self.ahead(math.inf)
+                if rest is not None:
+                    longest = rest.length + self.cruise_speed() * self.opts.way_detour_s
+            self.plan_later("a moving object's way crosses the path", keep_out=ways,
+                            max_length=longest)
             if self.plan_no != before:
                 self._release_way_hold()
                 return None
