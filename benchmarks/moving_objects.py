@@ -8,6 +8,9 @@ For each scenario (a bundled name or a JSON file):
 * ``--seeds N`` in-process runs (``nrobotic.platform.simrun``: the coordinator and every
   agent on the in-memory bus, simulated time stepped by hand; one seed per run, which
   seeds the sensors' noise), two at a time;
+* ``--agent-option KEY=VALUE`` (repeatable; in process only) sets an ``AgentOptions``
+  field of every robot, the value read as JSON (``lane_extend=false``), to measure what
+  one rule does;
 * ``--process K`` real ``nrobotic launch`` runs (router, coordinator, one process per
   robot over Zenoh on loopback, ``--time-scale``), one at a time; not recorded unless
   ``--record`` (a plain ``nrobotic launch`` records, with a recorder process on the
@@ -62,14 +65,18 @@ def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
-def in_process(path: str, seed: int, late_escape_ticks: int = 1) -> dict[str, Any]:
+def in_process(path: str, seed: int, late_escape_ticks: int = 1,
+               options: dict[str, Any] | None = None) -> dict[str, Any]:
     from nrobotic.planner.scenario import load_scenario
     from nrobotic.platform.rundata import summarize
     from nrobotic.platform.simrun import FleetSim
+    from nrobotic.robots.agent import AgentOptions
 
     t0 = time.perf_counter()
     sim = FleetSim(load_scenario(Path(path)), seed=seed, late_escape_ticks=late_escape_ticks)
     try:
+        for agent in sim.agents if options else []:
+            agent.opts = AgentOptions.model_validate({**agent.opts.model_dump(), **options})
         c0 = time.process_time()
         summary = sim.run(600)
         c1 = time.process_time()
@@ -146,6 +153,30 @@ def _line(label: str, run: dict[str, Any]) -> str:
     return f"{label}: {'clear' if not bad else 'contact ' + ', '.join(bad)} ({run['wall_s']} s)"
 
 
+def _agent_options(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items as AgentOptions fields, checked (a bad one ends the run)."""
+    from pydantic import ValidationError
+
+    from nrobotic.robots.agent import AgentOptions
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in AgentOptions.model_fields:
+            ap.error(f"--agent-option {item!r}: expected KEY=VALUE with KEY an AgentOptions "
+                     f"field")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    try:
+        AgentOptions.model_validate(out)
+    except ValidationError as e:
+        err = e.errors()[0]
+        ap.error(f"--agent-option {err['loc'][0]}: {err['msg']}")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", nargs="+", default=["crossing4", "warehouse6"])
@@ -158,8 +189,12 @@ def main() -> int:
     ap.add_argument("--late-escape-ticks", type=int, default=1, metavar="K",
                     help="in process, a busy machine: while a robot gets out of a moving "
                     "object's way only every K-th of its control ticks runs")
+    ap.add_argument("--agent-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="in process, set an AgentOptions field of every robot (the value "
+                    "read as JSON), e.g. lane_extend=false; repeatable")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
     args = ap.parse_args()
+    options = _agent_options(ap, args.agent_option)
     results: dict[str, Any] = {
         "command": "benchmarks/moving_objects.py " + " ".join(sys.argv[1:]),
         "machine": {"python": platform.python_version(), "machine": platform.machine()},
@@ -169,7 +204,7 @@ def main() -> int:
         path = _scenario_path(name)
         entry: dict[str, Any] = {"in_process": [], "processes": []}
         with ProcessPoolExecutor(max_workers=2) as pool:
-            futs = [pool.submit(in_process, str(path), s, args.late_escape_ticks)
+            futs = [pool.submit(in_process, str(path), s, args.late_escape_ticks, options)
                     for s in range(1, args.seeds + 1)]
             for f in futs:
                 run = f.result()
