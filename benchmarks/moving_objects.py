@@ -58,7 +58,8 @@ def _gap(r: dict[str, Any], k: str) -> float:
 
 def _robots(summary: dict[str, Any]) -> list[dict[str, Any]]:
     return [
-        {"id": r["id"], "outcome": r["outcome"], **{k: r[k] for k in KINDS},
+        {"id": r["id"], "outcome": r["outcome"], "reason": r.get("reason"),
+         **{k: r[k] for k in KINDS},
          "duration_s": r.get("duration_s"), "distance": r.get("distance"),
          "optimum": r.get("optimum"), "replans": r.get("replans")}
         for r in summary["robots"]
@@ -150,7 +151,10 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def _line(label: str, run: dict[str, Any]) -> str:
     bad = [f"{r['id']} " + "/".join(f"{_gap(r, k):.2f}" for k in KINDS)
            for r in run["robots"] if any(_gap(r, k) < 0 for k in KINDS)]
-    return f"{label}: {'clear' if not bad else 'contact ' + ', '.join(bad)} ({run['wall_s']} s)"
+    failed = [f"{r['id']} failed: {r.get('reason')}" for r in run["robots"]
+              if r["outcome"] != "succeeded"]
+    text = "clear" if not bad else "contact " + ", ".join(bad)
+    return f"{label}: {'; '.join([text, *failed])} ({run['wall_s']} s)"
 
 
 def _agent_options(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, Any]:
