@@ -300,7 +300,8 @@ def test_a_plan_on_the_move_that_fails_is_made_again_once_stopped() -> None:
 
 def test_a_late_control_tick_moves_the_robot_further_only_while_it_escapes() -> None:
     """Ticks 0.3 s of simulated time apart (a busy machine): each moves the robot 1.5
-    periods at most, and 4 while it gets out of a moving object's way."""
+    periods at most, and for all the time it waited (up to ``escape_late_tick_s``)
+    while it gets out of a moving object's way."""
     from nrobotic.config import ManualClock
 
     class LateClock(ManualClock):
@@ -328,7 +329,75 @@ def test_a_late_control_tick_moves_the_robot_further_only_while_it_escapes() -> 
         late = steps[1:]  # the first tick comes on time
         assert {e for e, _ in late} == {False, True}
         for escaping, dt in late:
-            assert math.isclose(dt, (4.0 if escaping else 1.5) * period)
+            assert math.isclose(dt, 0.3 if escaping else 1.5 * period)
+    finally:
+        sim.close()
+
+
+def test_a_late_tick_while_escaping_moves_the_robot_up_to_its_limit() -> None:
+    sim = Sim(parse_scenario({
+        "name": "late", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "r", "start": [5, 10], "radius": 0.5}],
+    }))
+    try:
+        (agent,) = sim.agents
+        agent.opts = agent.opts.model_copy(update={"escape_late_tick_s": 0.5})
+        agent._escaping = True
+        assert agent.tick_dt(0.4) == 0.4
+        assert agent.tick_dt(2.0) == 0.5
+        assert agent.tick_dt(-1.0) == 0.0
+        agent._escaping = False
+        assert math.isclose(agent.tick_dt(2.0), 1.5 / agent.opts.control_hz)
+        # a limit under 1.5 periods never makes an escaping robot slower than the rest
+        agent.opts = agent.opts.model_copy(update={"escape_late_tick_s": 0.01})
+        agent._escaping = True
+        assert math.isclose(agent.tick_dt(2.0), 1.5 / agent.opts.control_hz)
+    finally:
+        sim.close()
+
+
+def test_a_late_escape_tick_drives_the_motion_the_escape_rolled_out() -> None:
+    """A 0.5 s tick while escaping ends where the escape's rollout (steered at the way
+    out's target each step) put the robot, and kept to its path where the follower's
+    rollout put it; with no way out to steer by it moves 1.5 periods only."""
+    from nrobotic.robots.kinematics import PathFollower
+    from nrobotic.robots.movers import rollout_path, toward
+
+    sim = Sim(parse_scenario({
+        "name": "late", "bounds": [0, 0, 30, 20],
+        "robots": [{"id": "r", "start": [5, 10], "radius": 0.5, "max_speed": 5.0}],
+    }))
+    try:
+        (agent,) = sim.agents
+        period = 1.0 / agent.opts.control_hz
+        vmax, amax = agent.spec.max_speed, agent.spec.max_accel
+        start, v0, target = np.array([5.0, 10.0]), np.array([4.0, 0.0]), np.array([6.0, 12.0])
+        steps = round(0.5 / period)
+        rolled = rollout_targets(start, v0, target[None], vmax, amax, period, steps)[0, -1]
+
+        def reset() -> None:
+            agent.robot.x, agent.robot.y = map(float, start)
+            agent.robot.vx, agent.robot.vy = map(float, v0)
+
+        reset()
+        agent._steer = lambda h: toward(agent.position, target, vmax, amax)
+        agent._move(0.5, toward(start, target, vmax, amax))
+        assert np.allclose(agent.position, rolled, atol=1e-9)
+        # along an L-shaped path: east 1 m to a corner, then north
+        path = np.array([[5.0, 10.0], [6.0, 10.0], [6.0, 16.0]])
+        along = rollout_path(start, v0, path[1:], vmax, amax, period, steps)[-1]
+        reset()
+        follower = PathFollower(path)
+        agent._steer = lambda h: follower.command(agent.robot, h)
+        agent._move(0.5, follower.command(agent.robot, period))
+        assert float(np.linalg.norm(agent.position - along)) < 0.05
+        reset()
+        agent.robot.step(1.5 * period, np.array([4.0, 3.0]))
+        short = agent.position
+        reset()
+        agent._steer = None
+        agent._move(0.5, np.array([4.0, 3.0]))
+        assert np.allclose(agent.position, short, atol=1e-12)
     finally:
         sim.close()
 
@@ -355,7 +424,7 @@ def test_the_fleet_simulation_can_make_an_escaping_robots_ticks_late() -> None:
         # the first after the steps skipped since the fleet started, then every third
         assert 0 < seen["a"][0] <= 3 * DT + 1e-9
         assert all(math.isclose(dt, a.tick_dt(3 * DT)) for dt in seen["a"][1:])
-        assert a.tick_dt(3 * DT) == 3 * DT  # within the escape's four periods
+        assert a.tick_dt(3 * DT) == 3 * DT  # within the escape's limit
     finally:
         sim.close()
 

@@ -81,6 +81,7 @@ from nrobotic.robots.movers import (
     going_on,
     min_gap,
     return_covariances,
+    toward,
 )
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
 
@@ -161,6 +162,13 @@ class AgentOptions(BaseModel):
         description="a straight lane in a corridor (known obstacles on both sides) goes on "
         "along its heading, both ways, as far as the map's known obstacles and bounds leave "
         "room for the moving object",
+    )
+    escape_late_tick_s: float = Field(
+        default=1.0, gt=0,
+        description="a control tick that comes late while the robot gets out of a moving "
+        "object's way moves it for the time it waited, up to this long (its motion was "
+        "rolled out and checked over the escape's horizon; other late ticks move it 1.5 "
+        "periods at most), s",
     )
     share_movers: bool = Field(
         default=True,
@@ -343,6 +351,8 @@ class RobotAgent:
         self._escape_target: Array | None = None
         self.sight_speed = self.spec.max_speed
         self.last_escape: Escape | None = None
+        #: while escaping, the command at a moment of the tick (see ``_move``)
+        self._steer: Callable[[float], Array] | None = None
         self._free_cache: tuple[tuple[int, int], World] | None = None
         self._scene_cache: tuple[tuple[int, int], Scene] | None = None
 
@@ -1043,10 +1053,35 @@ class RobotAgent:
             self._last_sense = t
             self._objects = self.sense(t)
         v_cmd = np.zeros(2)
+        self._steer = None
         if self.mission is not None and self.path is not None:
             v_cmd = self._drive(t, dt, self._objects)
-        self.robot.step(dt, v_cmd)
+        self._move(dt, v_cmd)
         self.publish_pose()
+
+    def _move(self, dt: float, v_cmd: Array) -> None:
+        """Drive the robot ``dt`` seconds on ``v_cmd``. A tick later than 1.5 periods
+        (``tick_dt`` allows one only while escaping) drives the escape's motion as it
+        was rolled out: in steps of one period, steered afresh each step (towards the
+        way out's target, or along the path); if the escape ended at this tick, only
+        1.5 periods of it (measured in a replay of a busy machine: with one long step
+        on the first command, robots whose ticks came late touched shelves;
+        docs/benchmarks.md)."""
+        period = 1.0 / self.opts.control_hz
+        if dt <= 1.5 * period + 1e-9:
+            self.robot.step(dt, v_cmd)
+            return
+        steer = self._steer
+        if steer is None:
+            self.robot.step(1.5 * period, v_cmd)
+            return
+        n = math.ceil(dt / period - 1e-9)
+        h = dt / n
+        cmd = v_cmd
+        for k in range(n):
+            if k:
+                cmd = steer(h)
+            self.robot.step(h, cmd)
 
     def _drive(self, t: float, dt: float, objects: list[Polygon]) -> Array:
         assert self.mission is not None and self.path is not None
@@ -1082,7 +1117,14 @@ class RobotAgent:
                 self.state = "yielding"
                 self.event("yielding", "a moving object is near")
             if way_out.kind == "path":
+                self._steer = lambda h: self._capped(self.follower.command(self.robot, h),
+                                                     stop_at)
                 return self._capped(self.follower.command(self.robot, dt), stop_at)
+            target = way_out.target
+            if target is not None:
+                spec = self.spec
+                self._steer = lambda h: toward(self.position, target, spec.max_speed,
+                                               spec.max_accel)
             return way_out.command
         if self._left_path:
             # out of a moving object's way, off the path
@@ -1837,12 +1879,16 @@ class RobotAgent:
 
         A late tick (the machine busy, a plan) moves the robot one and a half periods
         at most: it never covers ground its sensors and rules did not check (it falls
-        behind simulated time instead). While it gets out of a moving object's way,
-        four: the object does not fall behind, and the escape's motion was rolled out
-        and checked when it was chosen (with 1.5, robots whose ticks came late while
-        escaping were caught by the forklift; docs/benchmarks.md)."""
-        periods = 4.0 if self._escaping else 1.5
-        return min(max(elapsed_s, 0.0), periods / self.opts.control_hz)
+        behind simulated time instead). While it gets out of a moving object's way, up
+        to ``escape_late_tick_s``: the object does not fall behind, and the escape's
+        motion was rolled out and checked when it was chosen (with 1.5 periods, and
+        then with 4, robots whose ticks came late while escaping were caught by the
+        forklift, moving at part of their acceleration; docs/benchmarks.md)."""
+        if self._escaping:
+            cap = max(self.opts.escape_late_tick_s, 1.5 / self.opts.control_hz)
+        else:
+            cap = 1.5 / self.opts.control_hz
+        return min(max(elapsed_s, 0.0), cap)
 
     def run(self, duration_s: float | None = None) -> None:
         """The control loop at ``control_hz`` of simulated time, until ``stop()``."""

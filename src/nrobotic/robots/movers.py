@@ -518,11 +518,16 @@ def escape(
         return Escape(np.full(2, np.nan), float(gaps[k]), "path")
     # the first-step command of the rollout towards target k
     tgt = tg[k]
-    d = tgt - p
+    return Escape(toward(p, tgt, vmax, amax), float(gaps[k]), kinds[k], tgt.copy())
+
+
+def toward(p: Array, target: Array, vmax: float, amax: float) -> Array:
+    """The velocity command of :func:`rollout_targets` at ``p``: straight at ``target``,
+    as fast as stopping there (at 80 % of ``amax``) allows."""
+    d = target - p
     dist = float(np.linalg.norm(d))
     sp = min(vmax, math.sqrt(2.0 * amax * 0.8 * max(dist - 0.05, 0.0)))
-    cmd = d / max(dist, 1e-9) * sp
-    return Escape(np.asarray(cmd, dtype=float), float(gaps[k]), kinds[k], tgt.copy())
+    return np.asarray(d / max(dist, 1e-9) * sp, dtype=float)
 
 
 def going_on(
