@@ -98,9 +98,10 @@ def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["min_robot_clearance"] is None or r["min_robot_clearance"] >= 0, r
     worst = min(min(r["min_static_clearance"], r["min_moving_clearance"]) for r in robots)
     if worst < 0:
-        # open: a robot can still touch the forklift (recorded as here: 2 robot runs in
-        # 48 on the current code, 1 in 48 in each of the two benchmarks before;
-        # benchmarks/results/moving_objects_recorded_look.json)
+        # open: a robot can still touch the forklift or, rarely, a shelf (recorded as
+        # here: 1 robot run in 144 at commit fd9038f, r4 into a static object, not
+        # traced, and r6 meeting the forklift head-on in a run of the test's setup;
+        # docs/benchmarks.md, "Moving objects")
         pytest.xfail(f"a contact with an object in warehouse6 (min clearance {worst:.2f} m)")
 
 
