@@ -742,3 +742,43 @@ def test_a_robot_stops_short_of_a_known_lane_and_looks_along_it_before_crossing(
     stood, _, top = drive(lane=False)
     assert stood == 0.0 and top > 1.0
     assert looked == [True, False]  # told as a "yielding" event
+
+
+def test_a_robot_back_where_lanes_turned_it_plans_no_more_to_cross_them_there() -> None:
+    """A plan to cross a lane through its gaps is made when the path runs into a dash;
+    once another plan has sent the robot elsewhere and it is back there, none is made
+    again (traced: two rules turned a robot back and forth until the launch timed
+    out); with ``lane_loop_m`` 0 it is."""
+    from nrobotic.robots.kinematics import PathFollower
+
+    scn = parse_scenario({
+        "name": "lane", "bounds": [0, 0, 40, 40],
+        "robots": [{"id": "r", "start": [20, 4], "radius": 0.8, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [20, 36]}],
+    })
+
+    def lane_plans(loop_m: float) -> list[int]:
+        """The plan number after each of three looks at the lanes, the path set back to
+        straight through the lane (another plan) between them."""
+        sim = Sim(scn)
+        (agent,) = sim.agents
+        agent.opts = agent.opts.model_copy(update={"lane_loop_m": loop_m})
+        try:
+            sim.step()
+            assert agent.mission is not None and agent.path is not None
+            for x in range(1, 40):
+                agent.lanes.add(float(x), 12.0, 3.0, 0.0, 3.0)
+            seen = []
+            for k in range(3):
+                straight = np.array([agent.position, [agent.position[0], 36.0]])
+                agent.path, agent.follower = straight, PathFollower(straight)
+                agent.plan_no += 1  # another plan sent it on meanwhile
+                before = agent.plan_no
+                agent._keep_to_lane_crossings(10.0 * (k + 1), [])
+                seen.append(agent.plan_no - before)
+            return seen
+        finally:
+            sim.close()
+
+    assert lane_plans(6.0) == [1, 0, 0]
+    assert lane_plans(0.0) == [1, 1, 1]

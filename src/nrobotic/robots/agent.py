@@ -157,6 +157,12 @@ class AgentOptions(BaseModel):
         description="before driving into a lane where moving objects were seen driving, the "
         "robot stops short of it and looks along it this long (0: it does not stop), s",
     )
+    lane_loop_m: float = Field(
+        default=6.0, ge=0,
+        description="a robot back within this distance of where a plan to cross the lanes "
+        "was adopted in its mission, sent elsewhere by another plan since, plans no more "
+        "to cross the lanes there (0: off), m",
+    )
     lane_extend: bool = Field(
         default=True,
         description="a straight lane in a corridor (known obstacles on both sides) goes on "
@@ -212,6 +218,9 @@ class _InlineExecutor:
     def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
         pass
 
+
+#: why a plan crosses the lanes through their gaps (see ``_keep_to_lane_crossings``)
+LANE_PLAN_REASON = "the path runs along a moving object's lane"
 
 #: a plan found: its path, the world it is free in, the planner's name, planning ms
 _Found = tuple[Array, World, str, float]
@@ -341,6 +350,8 @@ class RobotAgent:
         self._last_way_plan = -1e9
         self.lanes = Lanes()
         self._last_lane_plan = -1e9
+        #: where plans to cross the lanes were adopted: mission id, position, plan number
+        self._lane_plan_spots: list[tuple[str, Array, int]] = []
         self._way_hold = False
         #: since when the robot stands at the edge of a lane ahead, looking along it; and
         #: until when it may drive into that lane (it looked)
@@ -739,6 +750,8 @@ class RobotAgent:
             self._begin_plan(job.reason)
         self._trigger_ns = job.trigger_ns
         self._adopt(pts, planner, ms, job.reason)
+        if job.reason == LANE_PLAN_REASON:
+            self._lane_plan_spots.append((job.mission_id, job.start.copy(), self.plan_no))
         return True
 
     def _begin_plan(self, reason: str) -> None:
@@ -1618,8 +1631,27 @@ class RobotAgent:
         hit = np.asarray(shapely.intersects(ahead, dashes), dtype=bool)
         if not hit.any() or not (hit & self._lane_dashes_kept(dashes)).any():
             return
+        if self._back_where_lanes_turned_it():
+            return
         self._last_lane_plan = t
-        self.plan_later("the path runs along a moving object's lane", lanes_only=True)
+        self.plan_later(LANE_PLAN_REASON, lanes_only=True)
+
+    def _back_where_lanes_turned_it(self) -> bool:
+        """The robot is back, within ``lane_loop_m``, where a plan to cross the lanes
+        was adopted in this mission, and another plan sent it elsewhere since: it
+        then plans no more to cross the lanes there, and goes on along its path (the
+        way rule and the look along the lane guard the crossing). Traced: in
+        warehouse6 such a plan at the main aisle's west end sent a robot east along
+        the south aisle, a plan round the forklift's way sent it back west, 13 times
+        each, until the launch timed out."""
+        if self.mission is None or self.opts.lane_loop_m <= 0:
+            return False
+        p = self.position
+        return any(
+            mid == self.mission.id and self.plan_no > no
+            and float(np.linalg.norm(p - at)) <= self.opts.lane_loop_m
+            for mid, at, no in self._lane_plan_spots
+        )
 
     def _look_before_lanes(self, t: float) -> float | None:
         """How far along its path the robot may go before a lane it is about to drive
