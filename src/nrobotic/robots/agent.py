@@ -219,6 +219,9 @@ class _InlineExecutor:
         pass
 
 
+#: how many control periods a late tick moves the robot at most, but while escaping
+LATE_TICK_PERIODS = 1.5
+
 #: why a plan crosses the lanes through their gaps (see ``_keep_to_lane_crossings``)
 LANE_PLAN_REASON = "the path runs along a moving object's lane"
 
@@ -1081,12 +1084,12 @@ class RobotAgent:
         on the first command, robots whose ticks came late touched shelves;
         docs/benchmarks.md)."""
         period = 1.0 / self.opts.control_hz
-        if dt <= 1.5 * period + 1e-9:
+        if dt <= LATE_TICK_PERIODS * period + 1e-9:
             self.robot.step(dt, v_cmd)
             return
         steer = self._steer
         if steer is None:
-            self.robot.step(1.5 * period, v_cmd)
+            self.robot.step(LATE_TICK_PERIODS * period, v_cmd)
             return
         n = math.ceil(dt / period - 1e-9)
         h = dt / n
@@ -1642,8 +1645,8 @@ class RobotAgent:
         then plans no more to cross the lanes there, and goes on along its path (the
         way rule and the look along the lane guard the crossing). Traced: in
         warehouse6 such a plan at the main aisle's west end sent a robot east along
-        the south aisle, a plan round the forklift's way sent it back west, 13 times
-        each, until the launch timed out."""
+        the south aisle, a plan round the forklift's way sent it back west, over and
+        over: it arrived after 1058 s."""
         if self.mission is None or self.opts.lane_loop_m <= 0:
             return False
         p = self.position
@@ -1916,10 +1919,9 @@ class RobotAgent:
         motion was rolled out and checked when it was chosen (with 1.5 periods, and
         then with 4, robots whose ticks came late while escaping were caught by the
         forklift, moving at part of their acceleration; docs/benchmarks.md)."""
+        cap = LATE_TICK_PERIODS / self.opts.control_hz
         if self._escaping:
-            cap = max(self.opts.escape_late_tick_s, 1.5 / self.opts.control_hz)
-        else:
-            cap = 1.5 / self.opts.control_hz
+            cap = max(self.opts.escape_late_tick_s, cap)
         return min(max(elapsed_s, 0.0), cap)
 
     def run(self, duration_s: float | None = None) -> None:
