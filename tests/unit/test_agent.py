@@ -583,11 +583,11 @@ def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
         release.wait(10.0)
         return solve(job)
 
-    agent._solve = slow_solve  # type: ignore[method-assign]
     try:
         for _ in range(40):
             sim.step()
         assert agent.robot.speed > 0.9
+        agent._solve = slow_solve  # type: ignore[method-assign]
         for _ in range(2):
             plans, began = agent.plan_no, agent.position.copy()
             far = [box(30, 0, 31, 3)]  # a keep-out the path need not go round
@@ -612,6 +612,97 @@ def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
             assert (path[1:, 0] > here[0]).all()  # and on, not back to where it began
             for _ in range(20):
                 sim.step()  # under way again
+    finally:
+        release.set()
+        pool.shutdown()
+        sim.close()
+
+
+def test_a_robot_holds_while_its_replan_runs_on_the_planner_thread() -> None:
+    """Blocked by the hidden object, the robot plans on the planner thread: the control
+    loop goes on meanwhile (ticks, poses), the robot stands still, and the path is
+    adopted at the first tick after it is found, from where the robot stands."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    sim = Sim(load_scenario(SCENARIOS / "fig10_unknown.json"))
+    (agent,) = sim.agents
+    inline, pool = agent._planner_pool, ThreadPoolExecutor(1)
+    agent._planner_pool = pool
+    release = threading.Event()
+    solve = agent._solve
+
+    def slow_solve(job: Any) -> Any:
+        if job.reason == "blocked by a sensed object":
+            release.wait(10.0)
+        return solve(job)
+
+    agent._solve = slow_solve  # type: ignore[method-assign]
+    try:
+        for _ in range(4000):
+            sim.step()
+            if agent.holding_for_plan and agent._job.reason != "initial":  # type: ignore[union-attr]
+                break
+            if agent.plan_no == 0 and agent._job is not None:
+                agent._job.future.result(timeout=10.0)  # type: ignore[union-attr]
+        assert agent.holding_for_plan and agent.state == "replanning"
+        plans, poses = agent.plan_no, len(sim.data.trails["r1"])
+        stood = agent.position.copy()
+        for _ in range(40):
+            sim.step()
+        assert len(sim.data.trails["r1"]) >= poses + 40  # the control loop went on
+        assert agent.plan_no == plans and agent.robot.speed < 0.02
+        assert float(np.linalg.norm(agent.position - stood)) < 0.05
+        release.set()
+        agent._job.future.result(timeout=10.0)  # type: ignore[union-attr]
+        sim.step()
+        assert agent.plan_no == plans + 1 and not agent.planning
+        path = agent.path
+        assert path is not None and float(np.linalg.norm(path[0] - stood)) < 0.05
+        agent._planner_pool = inline  # the rest as simulated time stands still meanwhile
+        summary = sim.run(300)
+        assert summary["robots"][0]["outcome"] == "succeeded"  # type: ignore[index]
+    finally:
+        release.set()
+        pool.shutdown()
+        sim.close()
+
+
+def test_a_plan_on_the_planner_thread_that_finds_nothing_fails_the_mission_then() -> None:
+    """The goal walled in: the first plan, on the planner thread, finds no path; the
+    mission fails with its reason at the tick after, not before."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    sim = Sim(parse_scenario({
+        "name": "walled", "bounds": [0, 0, 40, 20],
+        "obstacles": [{"polygon": [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]}
+                      for x0, y0, x1, y1 in ((25, 5, 35, 6), (25, 14, 35, 15),
+                                             (25, 6, 26, 14), (34, 6, 35, 14))],
+        "robots": [{"id": "r", "start": [5, 10], "radius": 0.5, "max_speed": 2.0}],
+        "missions": [{"robot": "r", "goal": [30, 10]}],
+    }))
+    (agent,) = sim.agents
+    pool = ThreadPoolExecutor(1)
+    agent._planner_pool = pool
+    release = threading.Event()
+    solve = agent._solve
+
+    def slow_solve(job: Any) -> Any:
+        release.wait(10.0)
+        return solve(job)
+
+    agent._solve = slow_solve  # type: ignore[method-assign]
+    try:
+        for _ in range(20):
+            sim.step()
+        assert agent.holding_for_plan and agent.state == "planning"
+        assert "failed" not in kinds(sim, "r")
+        release.set()
+        agent._job.future.result(timeout=30.0)  # type: ignore[union-attr]
+        sim.step()
+        assert kinds(sim, "r")[-1] == "failed" and agent.mission is None
+        assert sim.data.events["r"][-1].reason == "no path to the goal on the known map"
     finally:
         release.set()
         pool.shutdown()

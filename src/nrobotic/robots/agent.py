@@ -99,9 +99,10 @@ class AgentOptions(BaseModel):
     planner: str = "gsa"
     plan_time_limit_s: float = Field(default=2.0, gt=0, description="planner budget, wall s")
     background_plans: bool = Field(
-        default=True, description="make the tentative plans (round a moving object's way, "
-        "along the lanes' gaps) on a planner thread while the control loop goes on (with a "
-        "manual clock they are made inline all the same)",
+        default=True, description="make the plans of a mission on a planner thread while "
+        "the control loop goes on (the robot holds, or keeps its path for a tentative plan "
+        "round a moving object's way or along the lanes' gaps; with a manual clock they "
+        "are made inline all the same)",
     )
     reactive_plan_s: float = Field(
         default=0.25, gt=0,
@@ -248,6 +249,8 @@ class _PlanJob:
     #: a path longer than this is not adopted (a tentative plan's detour limit), metres
     max_length: float = math.inf
     future: Future[_Found | None] | None = None
+    #: what to do when a plan that is not tentative finds no path
+    on_fail: Callable[[], None] | None = None
 
 
 #: another robot's path ahead, and how far its farthest vertex lies from that robot
@@ -306,9 +309,9 @@ class RobotAgent:
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
-        # tentative plans (plan_later): a thread of their own, but with a manual clock
-        # (simulated time stands still while the planner runs) made at once, and
-        # adopted at the next tick all the same
+        # the plans of a mission (replan, plan_later): a thread of their own, but with
+        # a manual clock (simulated time stands still while the planner runs) made at
+        # once, and adopted at once or at the next tick all the same
         self._planner_pool: ThreadPoolExecutor | _InlineExecutor = (
             ThreadPoolExecutor(1, thread_name_prefix=f"planner-{self.id}")
             if self.opts.background_plans and not isinstance(self.clock, ManualClock)
@@ -637,10 +640,36 @@ class RobotAgent:
         self._collect_plan()
         return True
 
+    def replan(
+        self, reason: str, on_fail: Callable[[], None], trigger_ns: int | None = None,
+        on_the_move: bool = False,
+    ) -> bool:
+        """:meth:`plan` on the planner thread, the control loop going on meanwhile: the
+        robot holds (brakes, and still gets out of a moving object's way) until the path
+        is adopted, at the first tick after it is found; ``on_fail`` runs at that tick
+        if none is. A tentative plan running is given up. True when the path was
+        adopted at once (made inline: a manual clock)."""
+        job = self._plan_job(reason, trigger_ns, None, on_the_move, False)
+        assert job is not None
+        job.on_fail = on_fail
+        return self._submit(job)
+
+    def _submit(self, job: _PlanJob) -> bool:
+        before = self.plan_no
+        job.future = self._planner_pool.submit(self._solve, job)
+        self._job = job
+        self._collect_plan()
+        return self.plan_no != before
+
     @property
     def planning(self) -> bool:
         """A plan runs on the planner thread."""
         return self._job is not None
+
+    @property
+    def holding_for_plan(self) -> bool:
+        """A plan that is not tentative runs on the planner thread: the robot holds."""
+        return self._job is not None and not self._job.tentative
 
     def _collect_plan(self) -> None:
         """Adopt (or give up) the planner thread's plan once it is done."""
@@ -656,8 +685,19 @@ class RobotAgent:
         if not current:
             return  # the mission ended, or a path was adopted meanwhile
         if found is not None:
-            found = self._from_here(found)
-        self._finish_plan(job, found)
+            here = self._from_here(found)
+            if here is None and not job.tentative:
+                # found, but the robot moved meanwhile (out of a moving object's way)
+                # and cannot go straight back to it: plan again from where it is
+                again = self._plan_job(job.reason, job.trigger_ns, None, job.on_the_move,
+                                       False, begin=False)
+                assert again is not None
+                again.on_fail = job.on_fail
+                self._submit(again)
+                return
+            found = here
+        if not self._finish_plan(job, found) and job.on_fail is not None:
+            job.on_fail()
 
     def _from_here(self, found: _Found) -> _Found | None:
         """A path found from where the robot was when planning began, from where it is
@@ -681,15 +721,16 @@ class RobotAgent:
 
     def _plan_job(
         self, reason: str, trigger_ns: int | None, keep_out: list[BaseGeometry] | None,
-        on_the_move: bool, lanes_only: bool,
+        on_the_move: bool, lanes_only: bool, begin: bool = True,
     ) -> _PlanJob | None:
-        """What a plan needs, taken now (the planner thread reads nothing else)."""
+        """What a plan needs, taken now (the planner thread reads nothing else); one not
+        tentative begins (``_begin_plan``) unless ``begin`` is False (a plan made again)."""
         assert self.mission is not None
         lanes = self.lane_keep_out()
         if lanes_only and not lanes:
             return None
         tentative = keep_out is not None or lanes_only
-        if not tentative:
+        if not tentative and begin:
             self._begin_plan(reason)
         goal = np.array(self.mission.goal, dtype=float)
         still = [
@@ -821,8 +862,7 @@ class RobotAgent:
                 self.plan_no = 0
                 self.replans = 0
                 self.sensed_before = len(self.sensed)
-                if not self.plan("initial"):
-                    self._fail("no path to the goal on the known map")
+                self.replan("initial", lambda: self._fail("no path to the goal on the known map"))
 
     def _end(self, state: RobotState) -> None:
         self.mission = None
@@ -830,6 +870,7 @@ class RobotAgent:
         self.state = state
         self.aside = False
         self._stopped_plan = None
+        self._job = None  # a plan running is given up
         self.follower.stop()
 
     def _fail(self, reason: str) -> None:
@@ -1102,17 +1143,21 @@ class RobotAgent:
     def _drive(self, t: float, dt: float, objects: list[Polygon]) -> Array:
         assert self.mission is not None and self.path is not None
         goal = np.array(self.mission.goal)
-        with self.lock:
-            request, self.replan_requested = self.replan_requested, None
-        if request and not self.aside and not self.plan(request, self.replan_stamp):
-            self._fail("no path after the coordinator's replan request")
-            return np.zeros(2)
+        request = None
+        if not self.holding_for_plan:  # else asked for once the plan running is adopted
+            with self.lock:
+                request, self.replan_requested = self.replan_requested, None
+        if request and not self.aside:
+            self.replan(request, lambda: self._fail("no path after the coordinator's replan "
+                                                    "request"), self.replan_stamp)
+            if self.mission is None:
+                return np.zeros(2)
         # arrived?
         if self.aside and np.linalg.norm(self.position - self.path[-1]) < self.opts.goal_tolerance:
             if self.in_the_way_of() is None:
                 self.aside = False
-                if not self.plan("resume after stepping aside"):
-                    self._fail("no path after stepping aside")
+                self.replan("resume after stepping aside",
+                            lambda: self._fail("no path after stepping aside"))
             return self.brake()
         near_goal = np.linalg.norm(self.position - goal) < self.opts.goal_tolerance
         if near_goal and self.robot.speed < 0.05:
@@ -1142,6 +1187,8 @@ class RobotAgent:
                 self._steer = lambda h: toward(self.position, target, spec.max_speed,
                                                spec.max_accel)
             return way_out.command
+        if self.holding_for_plan:
+            return self.brake()
         if self._left_path:
             # out of a moving object's way, off the path
             self._left_path = False
@@ -1155,9 +1202,8 @@ class RobotAgent:
                 return self.brake()
             reason, trigger, failure = self._stopped_plan
             self._stopped_plan = None
-            if not self.plan(reason, trigger):
-                self._fail(failure)
-                return np.zeros(2)
+            if not self.replan(reason, lambda: self._fail(failure), trigger):
+                return self.brake()
         if (self.state == "yielding" and self.hold_since is None and not self._way_hold
                 and self._lane_look_since is None):
             self.state = "moving"
@@ -1171,9 +1217,13 @@ class RobotAgent:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
                 seen = self.t0_ns + int(t * 1e9)
-                if not self.plan("more of a sensed object seen", seen, on_the_move=True):
+
+                def stop_first() -> None:
                     self._stopped_plan = ("more of a sensed object seen", seen,
                                           "goal unreachable: the sensed objects close every way")
+
+                if not self.replan("more of a sensed object seen", stop_first, seen,
+                                   on_the_move=True):
                     return self.brake()
                 return self.follower.command(self.robot, dt)
             if self.blocked_since is None:
@@ -1196,9 +1246,9 @@ class RobotAgent:
                     return self.brake()
                 self._report(blocker)
                 seen = self.t0_ns + int(self.blocked_since * 1e9)
-                if not self.plan("blocked by a sensed object", seen):
-                    self._fail("goal unreachable: the sensed objects close every way")
-                    return np.zeros(2)
+                self.replan("blocked by a sensed object",
+                            lambda: self._fail("goal unreachable: the sensed objects close "
+                                               "every way"), seen)
             return self.brake()
         if self.blocked_since is not None:
             # it went away (a moving object): carry on, from the path (braking from speed,
@@ -1233,8 +1283,12 @@ class RobotAgent:
                     self.event("yielding", f"holding for robot {rid}", robot=rid)
                 elif t - self.hold_since > self.opts.wait_limit_s and self.robot.speed < 0.05:
                     self.hold_since = None
-                    if not self.plan(f"waited {self.opts.wait_limit_s:g} s for robot {rid}"):
-                        self.hold_since = t  # nothing better: keep holding
+
+                    def hold_on() -> None:  # nothing better: keep holding
+                        self.hold_since = self.sim_s()
+                        self.state = "yielding"
+
+                    self.replan(f"waited {self.opts.wait_limit_s:g} s for robot {rid}", hold_on)
                 return self.brake()
             if self.hold_since is not None:
                 self.hold_since = None
@@ -1251,10 +1305,10 @@ class RobotAgent:
         if LineString(self.path).distance(Point(self.robot.x, self.robot.y)) <= 0.3:
             self._rejoin_path()
             return True
-        if self.plan(reason, on_the_move=True):
-            return True
-        self._stopped_plan = (reason, None, failure)
-        return False
+        def stop_first() -> None:
+            self._stopped_plan = (reason, None, failure)
+
+        return self.replan(reason, stop_first, on_the_move=True)
 
     def _rejoin_path(self) -> None:
         """Follow the path on from its stretch nearest the robot. Out of a moving object's
