@@ -443,13 +443,15 @@ def test_an_object_grown_by_a_merge_is_in_the_robots_own_world() -> None:
         agent._put = lambda key, msg: None  # type: ignore[method-assign]
         agent._report(box(10.0, 9.0, 10.5, 11.0), stopped=False)
         inner = np.array([[11.5, 10.0]])  # in the grown object only
-        assert agent._free_world().points_free(inner)[0]
+        world, grid = agent._free_world()
+        assert world.points_free(inner)[0] and grid.contains(inner)[0]
         before = agent._map_scene()
         grown = agent._grow_sensed(box(10.0, 9.0, 12.5, 11.0))
         assert grown is not None
         agent._report(grown, stopped=False)
         assert len(agent.sensed) == 1
-        assert not agent._free_world().points_free(inner)[0]
+        world, grid = agent._free_world()
+        assert not world.points_free(inner)[0] and not grid.contains(inner)[0]
         assert agent._map_scene() is not before
     finally:
         sim.close()

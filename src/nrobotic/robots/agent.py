@@ -64,6 +64,7 @@ from nrobotic.planner.scenario import RobotSpec, Scenario
 from nrobotic.planner.world import World, path_length
 from nrobotic.platform.mapservice import GlobalMap, world_from_map
 from nrobotic.robots.estimate import ObjectEstimator, linked_groups
+from nrobotic.robots.freegrid import FreeGrid
 from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
 from nrobotic.robots.lanes import Lanes
@@ -370,7 +371,7 @@ class RobotAgent:
         self.last_escape: Escape | None = None
         #: while escaping, the command at a moment of the tick (see ``_move``)
         self._steer: Callable[[float], Array] | None = None
-        self._free_cache: tuple[tuple[int, int], World] | None = None
+        self._free_cache: tuple[tuple[int, int], World, FreeGrid] | None = None
         self._scene_cache: tuple[tuple[int, int], Scene] | None = None
 
     # -- bus -------------------------------------------------------------------------
@@ -1761,11 +1762,14 @@ class RobotAgent:
             if self.hold_since is None:
                 self.state = "moving"
 
-    def _free_world(self) -> World:
+    def _free_world(self) -> tuple[World, FreeGrid]:
+        """The free space on the map and the sensed objects, and a grid answering which
+        points lie in it (the escape tests some 15,000 points a tick)."""
         key = (self.map_msg.version, self._sensed_version)
         if self._free_cache is None or self._free_cache[0] != key:
-            self._free_cache = (key, world_from_map(self.map_msg, self.radius, self.sensed))
-        return self._free_cache[1]
+            world = world_from_map(self.map_msg, self.radius, self.sensed)
+            self._free_cache = (key, world, FreeGrid(world.free_check, world.bounds))
+        return self._free_cache[1], self._free_cache[2]
 
     def mover_keep_out(
         self, stop_at: float | None = None, discs: list[Disc] | None = None
@@ -1817,7 +1821,7 @@ class RobotAgent:
             Disc(ot.pose.x, ot.pose.y, ot.pose.vx, ot.pose.vy, ot.pose.radius + 0.2, 1.0, 2.0)
             for _, ot in self.live_others()
         ]
-        world = self._free_world()
+        _world, grid = self._free_world()
         # returns of the moving objects themselves close no way out: they move on, and
         # the gaps to their discs already count them
         hits = self._last_hits
@@ -1843,7 +1847,7 @@ class RobotAgent:
 
         def on_map(q: Array) -> npt.NDArray[np.bool_]:
             """Free on the map and clear of the tracked objects that stand still."""
-            ok = world.points_free(q)
+            ok = grid.contains(q)
             for c, r in still:
                 ok &= np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) >= r
             return ok

@@ -263,23 +263,24 @@ def rollout_targets(
 ) -> Array:
     """Positions ``(C, steps, 2)`` of the robot driving to each target and stopping there."""
     c = len(targets)
-    pos = np.repeat(p[None].astype(float), c, axis=0)
-    vel = np.repeat(v[None].astype(float), c, axis=0)
+    tx, ty = targets[:, 0].astype(float), targets[:, 1].astype(float)
+    px, py = np.full(c, float(p[0])), np.full(c, float(p[1]))
+    vx, vy = np.full(c, float(v[0])), np.full(c, float(v[1]))
     out = np.empty((c, steps, 2))
+    lim = amax * dt
     for k in range(steps):
-        d = targets - pos
-        dist = np.linalg.norm(d, axis=1)
+        dx, dy = tx - px, ty - py
+        dist = np.hypot(dx, dy)
         speed = np.minimum(vmax, np.sqrt(2.0 * amax * 0.8 * np.maximum(dist - 0.05, 0.0)))
-        unit = d / np.maximum(dist, 1e-9)[:, None]
-        cmd = unit * speed[:, None]
-        dv = cmd - vel
-        n = np.linalg.norm(dv, axis=1)
-        lim = amax * dt
-        dv = dv * np.minimum(1.0, lim / np.maximum(n, 1e-12))[:, None]
-        new = vel + dv
-        pos = pos + 0.5 * (vel + new) * dt
-        vel = new
-        out[:, k] = pos
+        f = speed / np.maximum(dist, 1e-9)
+        ax, ay = dx * f - vx, dy * f - vy  # the change of velocity commanded
+        g = np.minimum(1.0, lim / np.maximum(np.hypot(ax, ay), 1e-12))
+        nvx, nvy = vx + ax * g, vy + ay * g
+        px = px + 0.5 * (vx + nvx) * dt
+        py = py + 0.5 * (vy + nvy) * dt
+        vx, vy = nvx, nvy
+        out[:, k, 0] = px
+        out[:, k, 1] = py
     return out
 
 
