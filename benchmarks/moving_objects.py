@@ -112,6 +112,8 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict
             # the machine's load: CPU per process, percent of one core over the run
             "robot_cpu_percent_mean": (round(sum(robots_cpu) / len(robots_cpu), 1)
                                        if robots_cpu else None),
+            # how long robots' control loops stalled (simulated s between poses)
+            "pose_gap_s": summary.get("runtime", {}).get("pose_gap_s"),
             "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()}}
 
 
@@ -141,6 +143,11 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         if ratio:
             out["distance_over_optimum_median"] = round(ratio[len(ratio) // 2], 3)
             out["distance_over_optimum_max"] = round(ratio[-1], 3)
+    gaps = [run["pose_gap_s"] for run in runs if (run.get("pose_gap_s") or {}).get("n")]
+    if gaps:
+        p99 = sorted(g["p99"] for g in gaps)
+        out["pose_gap_s_p99_median"] = p99[len(p99) // 2]
+        out["pose_gap_s_max"] = max(g["max"] for g in gaps)
     for key, digits in (("robot_cpu_percent_mean", 1), ("sim_cpu_percent_per_robot", 2)):
         cpu = [run[key] for run in runs if run.get(key) is not None]
         if cpu:

@@ -89,6 +89,7 @@ def run(n: int, scale: float, work: Path) -> dict[str, Any]:
         "replan_latency_s": rt["replan_latency_s"],
         "replan_compute_ms": rt["replan_compute_ms"],
         "pose_latency_ms": rt["pose_latency_ms"],
+        "pose_gap_s": rt.get("pose_gap_s"),
         "robot_cpu_percent_mean": round(statistics.fmean(cpu), 1) if cpu else None,
         "robot_cpu_percent_max": max(cpu) if cpu else None,
         "robot_rss_mb_mean": round(statistics.fmean(rss), 1) if rss else None,

@@ -11,6 +11,7 @@ started is stopped on exit, on Ctrl-C, on SIGTERM or SIGHUP, and on errors.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import signal
@@ -447,6 +448,17 @@ def _quantiles(values: list[float]) -> dict[str, float | int | None]:
             "p99": round(float(np.quantile(a, 0.99)), 3), "max": round(float(a.max()), 3)}
 
 
+def pose_gaps_s(data: RunData) -> list[float]:
+    """Simulated seconds between one robot's consecutive poses (by their stamps), for
+    every robot: a control loop at 20 Hz publishes one every 0.05 s; a longer gap is a
+    loop that stalled (its process starved of the CPU) or a pose lost on the way."""
+    out: list[float] = []
+    for trail in data.trails.values():
+        stamps = sorted(s for s, *_ in trail)
+        out += [(b - a) / 1e9 for a, b in itertools.pairwise(stamps)]
+    return out
+
+
 def runtime_figures(monitor: Monitor, fleet: Fleet) -> dict[str, Any]:
     """Latency and load figures of a run: pose delivery, replanning, CPU and memory."""
     replans = [
@@ -455,6 +467,7 @@ def runtime_figures(monitor: Monitor, fleet: Fleet) -> dict[str, Any]:
     ]
     return {
         "pose_latency_ms": _quantiles(monitor.pose_latency_ms),
+        "pose_gap_s": _quantiles(pose_gaps_s(monitor.data)),
         "replan_latency_s": _quantiles([(p.stamp_ns - (p.trigger_ns or 0)) / 1e9 for p in replans]),
         "replan_compute_ms": _quantiles([p.compute_ms for p in replans]),
         "processes": fleet.usage(),
