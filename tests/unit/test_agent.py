@@ -758,6 +758,17 @@ def test_a_robot_that_braked_past_its_paths_corner_does_not_cut_it_when_it_goes_
     path (which turns north beside a shelf's corner) and stops 6 m beyond it; the
     object goes. Heading from there for the stretch after the vertex would cut the
     shelf's corner (warehouse6 r1 did, by 0.42 m): it plans from where it stands."""
+    _braked_past_a_corner(aside=False)
+
+
+def test_a_robot_stepping_aside_that_braked_past_a_corner_plans_from_where_it_stands() -> None:
+    """As above, on a path that steps aside: the plan from where it stands is adopted
+    (and ends the step aside), not dropped (replayed busy machine, warehouse6 seed 1:
+    r6 dropped it and drove on along the path's stretch through a shelf, -0.80 m)."""
+    _braked_past_a_corner(aside=True)
+
+
+def _braked_past_a_corner(aside: bool) -> None:
     from shapely.geometry import box
 
     from nrobotic.robots.kinematics import PathFollower
@@ -781,10 +792,13 @@ def test_a_robot_that_braked_past_its_paths_corner_does_not_cut_it_when_it_goes_
         agent.robot.x, agent.robot.y, agent.robot.vx, agent.robot.vy = 72.85, 38.8, 0.0, 0.0
         agent.blocked_since = agent.sim_s() - 1.0
         agent.state = "blocked"
+        agent.aside = aside
+        plans = agent.plan_no
         worst = np.inf
         for _ in range(300):
             sim.step()
             worst = min(worst, shelf.distance(Point(agent.robot.x, agent.robot.y)) - 0.8)
+        assert agent.plan_no > plans and not agent.aside  # planned from where it stood
         assert agent.robot.y > 45.0  # on its way north
         assert worst >= 0.0, worst
     finally:
@@ -875,3 +889,4 @@ def test_a_robot_back_where_lanes_turned_it_plans_no_more_to_cross_them_there() 
 
     assert lane_plans(6.0) == [1, 0, 0]
     assert lane_plans(0.0) == [1, 1, 1]
+

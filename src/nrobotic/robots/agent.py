@@ -681,10 +681,12 @@ class RobotAgent:
         found = job.future.result()
         current = (
             self.mission is not None and self.mission.id == job.mission_id
-            and self.plan_no == job.plan_no and not self.aside
+            and self.plan_no == job.plan_no and not (job.tentative and self.aside)
         )
         if not current:
-            return  # the mission ended, or a path was adopted meanwhile
+            # the mission ended, a path was adopted meanwhile, or the robot stepped aside
+            # since a tentative plan began (a plan not tentative ends a step aside)
+            return
         if found is not None:
             here = self._from_here(found)
             if here is None and not job.tentative:
