@@ -561,13 +561,29 @@ def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> No
         sim.close()
 
 
+def _held_plans(agent: Any, reason: str | None = None) -> tuple[Any, Any]:
+    """The agent's plans on a planner thread of their own, each (or each made for
+    ``reason``) held until the returned event is set: a busy planner, as the control
+    loop sees it. Returns the pool (to shut down) and the event."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool, release, solve = ThreadPoolExecutor(1), threading.Event(), agent._solve
+
+    def held(job: Any) -> Any:
+        if reason is None or job.reason == reason:
+            release.wait(10.0)
+        return solve(job)
+
+    agent._planner_pool = pool
+    agent._solve = held
+    return pool, release
+
+
 def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
     """While a tentative plan (here: keeping out of a far box) runs on the planner thread
     the robot goes on along its path; the path found is adopted at the next tick after,
     from where the robot is then, not from where planning began."""
-    import threading
-    from concurrent.futures import ThreadPoolExecutor
-
     from shapely.geometry import box
 
     sim = Sim(parse_scenario({
@@ -576,20 +592,11 @@ def test_a_plan_on_the_planner_thread_lets_the_control_loop_go_on() -> None:
         "missions": [{"robot": "r", "goal": [55, 10]}],
     }))
     (agent,) = sim.agents
-    pool = ThreadPoolExecutor(1)
-    agent._planner_pool = pool
-    release = threading.Event()
-    solve = agent._solve
-
-    def slow_solve(job: Any) -> Any:
-        release.wait(10.0)
-        return solve(job)
-
+    for _ in range(40):
+        sim.step()
+    assert agent.robot.speed > 0.9
+    pool, release = _held_plans(agent)
     try:
-        for _ in range(40):
-            sim.step()
-        assert agent.robot.speed > 0.9
-        agent._solve = slow_solve  # type: ignore[method-assign]
         for _ in range(2):
             plans, began = agent.plan_no, agent.position.copy()
             far = [box(30, 0, 31, 3)]  # a keep-out the path need not go round
@@ -624,22 +631,10 @@ def test_a_robot_holds_while_its_replan_runs_on_the_planner_thread() -> None:
     """Blocked by the hidden object, the robot plans on the planner thread: the control
     loop goes on meanwhile (ticks, poses), the robot stands still, and the path is
     adopted at the first tick after it is found, from where the robot stands."""
-    import threading
-    from concurrent.futures import ThreadPoolExecutor
-
     sim = Sim(load_scenario(SCENARIOS / "fig10_unknown.json"))
     (agent,) = sim.agents
-    inline, pool = agent._planner_pool, ThreadPoolExecutor(1)
-    agent._planner_pool = pool
-    release = threading.Event()
-    solve = agent._solve
-
-    def slow_solve(job: Any) -> Any:
-        if job.reason == "blocked by a sensed object":
-            release.wait(10.0)
-        return solve(job)
-
-    agent._solve = slow_solve  # type: ignore[method-assign]
+    inline = agent._planner_pool
+    pool, release = _held_plans(agent, "blocked by a sensed object")
     try:
         for _ in range(4000):
             sim.step()
@@ -673,9 +668,6 @@ def test_a_robot_holds_while_its_replan_runs_on_the_planner_thread() -> None:
 def test_a_plan_on_the_planner_thread_that_finds_nothing_fails_the_mission_then() -> None:
     """The goal walled in: the first plan, on the planner thread, finds no path; the
     mission fails with its reason at the tick after, not before."""
-    import threading
-    from concurrent.futures import ThreadPoolExecutor
-
     sim = Sim(parse_scenario({
         "name": "walled", "bounds": [0, 0, 40, 20],
         "obstacles": [{"polygon": [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]}
@@ -685,16 +677,7 @@ def test_a_plan_on_the_planner_thread_that_finds_nothing_fails_the_mission_then(
         "missions": [{"robot": "r", "goal": [30, 10]}],
     }))
     (agent,) = sim.agents
-    pool = ThreadPoolExecutor(1)
-    agent._planner_pool = pool
-    release = threading.Event()
-    solve = agent._solve
-
-    def slow_solve(job: Any) -> Any:
-        release.wait(10.0)
-        return solve(job)
-
-    agent._solve = slow_solve  # type: ignore[method-assign]
+    pool, release = _held_plans(agent)
     try:
         for _ in range(20):
             sim.step()
@@ -890,3 +873,69 @@ def test_a_robot_back_where_lanes_turned_it_plans_no_more_to_cross_them_there() 
     assert lane_plans(6.0) == [1, 0, 0]
     assert lane_plans(0.0) == [1, 1, 1]
 
+
+
+def test_a_robot_standing_while_it_plans_is_not_held_for_by_its_old_path() -> None:
+    """A higher-priority robot whose path crosses ours ahead is held for while it drives,
+    or brakes while it plans; standing while it plans (its path about to be replaced),
+    it is not (a crowd of 16 jammed so), unless its disc blocks the way."""
+    from nrobotic.messages import Pose
+    from nrobotic.robots.agent import Other
+
+    sim = Sim(parse_scenario({
+        "name": "cross", "bounds": [0, 0, 40, 20],
+        "robots": [{"id": "z", "start": [5, 10], "radius": 0.5, "max_speed": 2.0},
+                   {"id": "a", "start": [30, 18], "radius": 0.5, "max_speed": 2.0}],
+        "missions": [{"robot": "z", "goal": [35, 10]}],
+    }))
+    try:
+        z = next(ag for ag in sim.agents if ag.id == "z")
+        for _ in range(5):
+            sim.step()
+        assert z.path is not None
+        x = z.robot.x + 3.0
+
+        def seen(state: str, vx: float, y: float = 13.0) -> Any:
+            pose = Pose(stamp_ns=z.clock.now_ns(), robot_id="a", x=x, y=y, theta=0.0,
+                        vx=0.0, vy=vx, radius=0.5, state=state)
+            with z.lock:
+                z.others = {"a": Other(pose, z.clock.now_ns(), [(x, y), (x, 6.0)], 0)}
+            return z.robot_conflict()
+
+        assert seen("moving", -0.5) == ("a", False)
+        assert seen("replanning", -0.5) == ("a", False)  # braking while it plans
+        assert seen("replanning", 0.0) is None  # standing while it plans
+        assert seen("planning", 0.0) is None
+        assert seen("yielding", 0.0) is None
+        assert seen("replanning", 0.0, y=z.robot.y + 0.5) == ("a", True)  # in the way
+    finally:
+        sim.close()
+
+
+def test_a_robot_within_the_gap_of_another_is_blocked_only_by_a_path_leading_closer() -> None:
+    """Standing closer to another robot than the radii and the margin, a robot whose
+    path ahead leads away from it is not blocked by it (two robots that stood so close
+    each held for the other for good); one whose path leads closer is."""
+    from nrobotic.messages import Pose
+    from nrobotic.robots.agent import Other
+    from nrobotic.robots.kinematics import PathFollower
+
+    sim = _lone_robot("close", (40, 20), (10.0, 10.0))
+    try:
+        z = sim.agents[0]
+
+        def with_path(*pts: tuple[float, float]) -> Any:
+            z.path = np.array([(z.robot.x, z.robot.y), *pts], dtype=float)
+            z.follower = PathFollower(z.path)
+            pose = Pose(stamp_ns=z.clock.now_ns(), robot_id="a", x=z.robot.x + 1.3,
+                        y=z.robot.y, theta=0.0, radius=0.5, state="yielding")
+            with z.lock:
+                z.others = {"a": Other(pose, z.clock.now_ns(), [], 0)}
+            return z.robot_conflict()
+
+        assert with_path((2.0, 10.0)) is None  # away from it
+        assert with_path((10.0, 18.0)) is None  # off to the side, never closer
+        assert with_path((20.0, 10.0)) == ("a", True)  # towards it
+        assert with_path((12.0, 12.0)) == ("a", True)  # past it, closer at first
+    finally:
+        sim.close()

@@ -612,9 +612,10 @@ class RobotAgent:
         ``on_the_move`` (a plan made while moving objects are about, or while driving):
         its budget is ``reactive_plan_s`` of simulated time (at ``--time-scale K``, a
         K-th of that in wall time); the planner then returns the best path it has (its
-        roadmap seeds are valid). :meth:`plan_later` makes a tentative plan (with
-        ``keep_out`` or ``lanes_only``) on the planner thread while the control loop
-        goes on.
+        roadmap seeds are valid). Made at once, in the calling thread; the control loop
+        makes its plans on the planner thread while it goes on: :meth:`replan` (the
+        robot holds meanwhile) and :meth:`plan_later` (a tentative plan, with
+        ``keep_out`` or ``lanes_only``: the robot keeps its path meanwhile).
         """
         job = self._plan_job(reason, trigger_ns, keep_out, on_the_move, lanes_only)
         return job is not None and self._finish_plan(job, self._solve(job))
@@ -1022,11 +1023,21 @@ class RobotAgent:
             # neither the other robot nor (past its path's extent) its path can be near
             far = math.hypot(o.pose.x - x, o.pose.y - y)
             near = far <= reach + gap and far > 1e-9
-            if near and ahead.distance(Point(o.pose.x, o.pose.y)) < gap:
-                return rid, True
-            driving = o.pose.state in ("moving", "planning", "replanning") or (
-                # holding short of a moving object's way, or dodging one: still driving
-                o.pose.state == "yielding" and math.hypot(o.pose.vx, o.pose.vy) > 0.2
+            if near:
+                closest = ahead.distance(Point(o.pose.x, o.pose.y))
+                # within the gap already (the path ahead starts there), it blocks only
+                # a path that leads closer to it: two robots that stood that close
+                # each held for the other for good (a ring of 16, r2 and r4 1.3 m apart)
+                if closest < gap and closest < far - 0.05:
+                    return rid, True
+            driving = o.pose.state == "moving" or (
+                # holding short of a moving object's way, or dodging one, or braking
+                # while it plans: still driving; standing while it plans, its path is
+                # about to be replaced, and waiting for it jams a crowd (ring of 16
+                # robots: robots held for the old paths of robots that stood planning
+                # round them, and 4 of 16 never arrived)
+                o.pose.state in ("yielding", "planning", "replanning")
+                and math.hypot(o.pose.vx, o.pose.vy) > 0.2
             )
             if _priority_key(o.priority, rid) <= mine or not driving:
                 continue
@@ -1308,6 +1319,7 @@ class RobotAgent:
         if LineString(self.path).distance(Point(self.robot.x, self.robot.y)) <= 0.3:
             self._rejoin_path()
             return True
+
         def stop_first() -> None:
             self._stopped_plan = (reason, None, failure)
 
