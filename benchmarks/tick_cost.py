@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
                                                          else sys.argv[1:]),
         "scenario": args.scenario, "seconds": args.seconds,
         "code": str(Path(nrobotic.__file__).resolve().parent),
-        "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count()},
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
         "runs": rows, "all": {k: stats(v) for k, v in total.items()},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -1231,13 +1231,10 @@ class RobotAgent:
                 # more of an object already confirmed: no need to stop, replan on the move
                 self._report(grown, stopped=False)
                 seen = self.t0_ns + int(t * 1e9)
-
-                def stop_first() -> None:
-                    self._stopped_plan = ("more of a sensed object seen", seen,
-                                          "goal unreachable: the sensed objects close every way")
-
-                if not self.replan("more of a sensed object seen", stop_first, seen,
-                                   on_the_move=True):
+                reason = "more of a sensed object seen"
+                stop_first = self._plan_once_stopped(
+                    reason, seen, "goal unreachable: the sensed objects close every way")
+                if not self.replan(reason, stop_first, seen, on_the_move=True):
                     return self.brake()
                 return self.follower.command(self.robot, dt)
             if self.blocked_since is None:
@@ -1319,11 +1316,19 @@ class RobotAgent:
         if LineString(self.path).distance(Point(self.robot.x, self.robot.y)) <= 0.3:
             self._rejoin_path()
             return True
+        return self.replan(reason, self._plan_once_stopped(reason, None, failure),
+                           on_the_move=True)
 
+    def _plan_once_stopped(
+        self, reason: str, trigger: int | None, failure: str
+    ) -> Callable[[], None]:
+        """What a plan on the move that found nothing does: the robot stops, then plans
+        again from where it stands with the full budget, failing with ``failure`` only
+        if that finds nothing either (``_stopped_plan``)."""
         def stop_first() -> None:
-            self._stopped_plan = (reason, None, failure)
+            self._stopped_plan = (reason, trigger, failure)
 
-        return self.replan(reason, stop_first, on_the_move=True)
+        return stop_first
 
     def _rejoin_path(self) -> None:
         """Follow the path on from its stretch nearest the robot. Out of a moving object's

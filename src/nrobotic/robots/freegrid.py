@@ -44,6 +44,9 @@ class FreeGrid:
         self.nx = max(1, math.ceil((bounds[2] - bounds[0]) / cell))
         self.ny = max(1, math.ceil((bounds[3] - bounds[1]) / cell))
         self.state = np.zeros((self.nx, self.ny), dtype=np.int8)
+        #: how much larger than a cell the boxes tested are: a point rounded into a cell
+        #: lies in it all the same
+        self._eps = 1e-9 * max(1.0, abs(self.x0), abs(self.y0), cell * max(self.nx, self.ny))
         self.sorted_tiles = np.zeros(
             (math.ceil(self.nx / tile), math.ceil(self.ny / tile)), dtype=bool
         )
@@ -86,7 +89,7 @@ class FreeGrid:
         i0, j0 = a * self.tile, b * self.tile
         i1, j1 = min(i0 + self.tile, self.nx), min(j0 + self.tile, self.ny)
         self.sorted_tiles[a, b] = True
-        e = 1e-9 * max(1.0, abs(self.x0), abs(self.y0), self.cell * max(self.nx, self.ny))
+        e = self._eps
         whole = shapely.box(self.x0 + i0 * self.cell - e, self.y0 + j0 * self.cell - e,
                             self.x0 + i1 * self.cell + e, self.y0 + j1 * self.cell + e)
         if shapely.contains_properly(self.region, whole):
@@ -98,7 +101,6 @@ class FreeGrid:
         ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
         x = self.x0 + ii.ravel() * self.cell
         y = self.y0 + jj.ravel() * self.cell
-        # a little larger than the cell: a point rounded into it lies in it all the same
         cells = shapely.box(x - e, y - e, x + self.cell + e, y + self.cell + e)
         inside = np.asarray(shapely.contains_properly(self.region, cells), dtype=bool)
         touches = np.asarray(shapely.intersects(self.region, cells), dtype=bool)
