@@ -14,12 +14,14 @@ For each scenario (a bundled name or a JSON file):
 * ``--process K`` real ``nrobotic launch`` runs (router, coordinator, one process per
   robot over Zenoh on loopback, ``--time-scale``), one at a time; not recorded unless
   ``--record`` (a plain ``nrobotic launch`` records, with a recorder process on the
-  same cores).
+  same cores); ``--keep-runs DIR`` keeps each run's folder (its recording, logs, plot)
+  to trace a contact.
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
 objects and to other robots, and what keeping clear cost (time, distance against the
-exact optimum with full knowledge). A robot run is *clear* when all three are >= 0. In
+exact optimum with full knowledge); per run, every contact (what, when, how deep, the
+robot's last event before it). A robot run is *clear* when all three are >= 0. In
 process, also the fleet's CPU per robot (percent of one core at 1x simulated time;
 ``sim_cpu_percent_per_robot``); as processes, each robot process's. Writes
 ``benchmarks/results/moving_objects.json`` with every run and the totals.
@@ -28,6 +30,7 @@ process, also the fleet's CPU per robot (percent of one core at 1x simulated tim
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import sys
@@ -87,20 +90,26 @@ def in_process(path: str, seed: int, late_escape_ticks: int = 1,
     finally:
         sim.close()
     return {"seed": seed, "wall_s": round(time.perf_counter() - t0, 1),
-            "robots": _robots(summary),
+            "robots": _robots(summary), "contacts": summary.get("contacts"),
             # the fleet's CPU (agents and coordinator, in this one process, the run's
             # summary left out) per robot, percent of one core at 1x simulated time
             "sim_cpu_percent_per_robot": round(100.0 * cpu_s / robot_s, 2) if robot_s else None}
 
 
-def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict[str, Any]:
+def as_processes(path: Path, scale: float, k: int, record: bool = False,
+                 keep: Path | None = None) -> dict[str, Any]:
     from nrobotic.planner.scenario import load_scenario
     from nrobotic.platform.launch import LaunchOptions, launch
 
-    with tempfile.TemporaryDirectory() as work:
+    with contextlib.ExitStack() as stack:
+        if keep is None:
+            work = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        else:  # the run's folder (logs, recording, plot) kept for tracing
+            work = keep / f"{path.stem}-run{k}"
+            work.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         summary = launch(path, load_scenario(path), LaunchOptions(
-            time_scale=scale, timeout_s=600, run_dir=Path(work), auto_record=record,
+            time_scale=scale, timeout_s=600, run_dir=work, auto_record=record,
             progress=False))
         if summary.get("interrupted"):  # stopped by a signal: so is the benchmark
             raise SystemExit("the launch was interrupted: benchmark stopped")
@@ -114,7 +123,9 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False) -> dict
                                        if robots_cpu else None),
             # how long robots' control loops stalled (simulated s between poses)
             "pose_gap_s": summary.get("runtime", {}).get("pose_gap_s"),
-            "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()}}
+            "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()},
+            "contacts": summary.get("contacts"),
+            "run_dir": str(work) if keep is not None else None}
 
 
 def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -161,7 +172,12 @@ def _line(label: str, run: dict[str, Any]) -> str:
     failed = [f"{r['id']} failed: {r.get('reason')}" for r in run["robots"]
               if r["outcome"] != "succeeded"]
     text = "clear" if not bad else "contact " + ", ".join(bad)
-    return f"{label}: {'; '.join([text, *failed])} ({run['wall_s']} s)"
+    where: list[str] = []
+    if run.get("contacts"):  # (a copy of an older src on PYTHONPATH lists none)
+        from nrobotic.platform.rundata import contact_lines
+
+        where = [c.removeprefix("contact: ") for c in contact_lines(run["contacts"])]
+    return f"{label}: {'; '.join([text, *failed, *where])} ({run['wall_s']} s)"
 
 
 def _agent_options(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, Any]:
@@ -192,6 +208,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", nargs="+", default=["crossing4", "warehouse6"])
     ap.add_argument("--seeds", type=int, default=12)
+    ap.add_argument("--first-seed", type=int, default=1,
+                    help="in process, seeds FIRST .. FIRST + SEEDS - 1")
     ap.add_argument("--process", type=int, default=4)
     ap.add_argument("--time-scale", type=float, default=5.0)
     ap.add_argument("--record", action="store_true",
@@ -203,6 +221,9 @@ def main() -> int:
     ap.add_argument("--agent-option", action="append", default=[], metavar="KEY=VALUE",
                     help="in process, set an AgentOptions field of every robot (the value "
                     "read as JSON), e.g. lane_extend=false; repeatable")
+    ap.add_argument("--keep-runs", type=Path, default=None, metavar="DIR",
+                    help="keep each process run's folder (logs, recording with --record, "
+                    "plot, summary) under DIR, for tracing a contact")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
     args = ap.parse_args()
     options = _agent_options(ap, args.agent_option)
@@ -216,13 +237,13 @@ def main() -> int:
         entry: dict[str, Any] = {"in_process": [], "processes": []}
         with ProcessPoolExecutor(max_workers=2) as pool:
             futs = [pool.submit(in_process, str(path), s, args.late_escape_ticks, options)
-                    for s in range(1, args.seeds + 1)]
+                    for s in range(args.first_seed, args.first_seed + args.seeds)]
             for f in futs:
                 run = f.result()
                 entry["in_process"].append(run)
                 print(_line(f"{name} in-process seed {run['seed']}", run), flush=True)
         for k in range(1, args.process + 1):
-            run = as_processes(path, args.time_scale, k, args.record)
+            run = as_processes(path, args.time_scale, k, args.record, args.keep_runs)
             entry["processes"].append(run)
             print(_line(f"{name} processes run {k}", run), flush=True)
         entry["totals_in_process"] = totals(entry["in_process"])

@@ -419,6 +419,8 @@ def _print_summary(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from nrobotic.platform.rundata import contact_lines
+
     t = Table(title=f"{result['scenario']}: {'ok' if result['ok'] else 'NOT ok'}")
     for h in ["robot", "outcome", "distance", "optimum", "replans", "time s",
               "min obst. clear.", "min robot clear."]:
@@ -428,8 +430,11 @@ def _print_summary(result: dict[str, Any]) -> None:
                   f"{r['distance']:.2f}", f"{r['optimum']:.2f}" if r["optimum"] else "-",
                   str(r["replans"]), f"{r['duration_s']:.1f}",
                   _fmt(r["min_obstacle_clearance"]), _fmt(r["min_robot_clearance"]))
-    Console().print(t)
-    Console().print(f"plot: {result.get('plot')}  run folder: {result.get('run_dir')}")
+    console = Console()
+    console.print(t)
+    for line in contact_lines(result.get("contacts", [])):
+        console.print(line, style="bold red", markup=False, highlight=False)
+    console.print(f"plot: {result.get('plot')}  run folder: {result.get('run_dir')}")
 
 
 def _fmt(v: float | None) -> str:

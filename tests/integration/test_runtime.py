@@ -25,6 +25,7 @@ from nrobotic.bus import Endpoints, ZenohBus
 from nrobotic.keys import Keys
 from nrobotic.messages import Event, MapMsg, Pose, decode
 from nrobotic.platform.reader import read_recording
+from nrobotic.platform.rundata import contact_lines
 
 from .conftest import SCENARIOS, Procs, free_port, nrobotic, run_launch, wait_for
 
@@ -42,6 +43,7 @@ def _assert_safe(summary: dict[str, Any]) -> None:
         assert r["outcome"] == "succeeded", r
         assert r["min_obstacle_clearance"] is None or r["min_obstacle_clearance"] >= 0, r
         assert r["min_robot_clearance"] is None or r["min_robot_clearance"] >= 0, r
+    assert summary["contacts"] == [], contact_lines(summary["contacts"])
 
 
 def test_fig10_unknown_object_is_found_reported_and_avoided(tmp_path: Path) -> None:
@@ -83,6 +85,7 @@ def test_crossing4_everyone_arrives_without_contact(tmp_path: Path) -> None:
         assert r["min_static_clearance"] >= 0, r
         assert r["min_robot_clearance"] >= 0, r
         assert r["min_moving_clearance"] >= 0, r  # the patrolling cart never reaches one
+    assert summary["contacts"] == [], contact_lines(summary["contacts"])
 
 
 def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
@@ -102,7 +105,10 @@ def test_warehouse6_everyone_arrives_without_contact(tmp_path: Path) -> None:
         # here: 1 robot run in 144 at commit fd9038f, r4 into a static object, not
         # traced, and r6 meeting the forklift head-on in a run of the test's setup;
         # docs/benchmarks.md, "Moving objects")
-        pytest.xfail(f"a contact with an object in warehouse6 (min clearance {worst:.2f} m)")
+        touched = "; ".join(contact_lines(summary["contacts"]))
+        pytest.xfail(f"a contact with an object in warehouse6 (min clearance {worst:.2f} m): "
+                     f"{touched}")
+    assert summary["contacts"] == [], contact_lines(summary["contacts"])
 
 
 # -- a fleet started by hand -----------------------------------------------------------

@@ -177,6 +177,14 @@ def test_model_for_key_follows_the_key_table() -> None:
         assert model_for_key(key) is None, key
 
 
+def test_every_message_type_the_recorder_writes_is_read_back() -> None:
+    from nrobotic.platform.reader import MODELS
+    from nrobotic.platform.recorder import _FLEET_LEAVES, _ROBOT_LEAVES
+
+    written = {*_ROBOT_LEAVES.values(), *_FLEET_LEAVES.values(), Mission}
+    assert {f"nrobotic.{m.__name__}" for m in written} <= set(MODELS)
+
+
 def test_writer_channels_schemas_and_times_read_back_with_the_mcap_reader(
         tmp_path: Path) -> None:
     out = tmp_path / "w.mcap"
@@ -460,7 +468,8 @@ def test_another_programs_file_is_inspected_and_left_out_of_replay(
 # -- inspect, render, replay selection, split --------------------------------------------
 
 
-def test_inspect_summarizes_the_run_with_the_recorded_scenario(tmp_path: Path) -> None:
+def test_inspect_summarizes_the_run_with_the_recorded_scenario(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run.mcap"
     record_run(out)
     rep = inspect_report(read_recording(out))
@@ -481,6 +490,14 @@ def test_inspect_summarizes_the_run_with_the_recorded_scenario(tmp_path: Path) -
     pose = next(c for c in rep["channels"] if c["topic"] == K.pose("a"))
     assert pose["messages"] == 40 and pose["schema"] == "nrobotic.Pose"
     assert rep["compression"]["zstd"]["chunks"] >= 1
+    # the recorded poses of a run through the ring obstacle: one contact, as deep as the
+    # smallest clearance says
+    (c,) = run["contacts"]
+    assert (c["robot"], c["kind"], c["other"]) == ("a", "static", "ring")
+    assert c["depth"] == pytest.approx(-robots["a"]["min_static_clearance"], abs=1e-3)
+    assert c["before"] == "replanning"
+    assert main(["inspect", str(out)]) == 0
+    assert "contact: a touched a static object ring by 0.500 m" in capsys.readouterr().out
 
 
 def test_inspect_without_scenario_measures_clearance_against_the_map(tmp_path: Path) -> None:
@@ -488,6 +505,7 @@ def test_inspect_without_scenario_measures_clearance_against_the_map(tmp_path: P
     record_run(out, scenario=None)
     run = inspect_report(read_recording(out))["run"]
     assert run["scenario"] is None and run["ok"] is None
+    assert run["contacts"] is None  # no scenario: no real objects to measure against
     a = next(r for r in run["robots"] if r["id"] == "a")
     assert a["outcome"] == "succeeded" and a["optimum"] is None
     assert a["min_obstacle_clearance"] is not None

@@ -6,7 +6,8 @@ The run part is built from the ``nrobotic.*`` messages (a
 :class:`~nrobotic.platform.rundata.RunData`): robots, missions and outcomes,
 distances and planned lengths, replans, smallest clearances. With the
 scenario in the metadata it is the launcher's summary
-(:func:`~nrobotic.platform.rundata.summarize`); without it, clearances are
+(:func:`~nrobotic.platform.rundata.summarize`), with every contact (when, what,
+how deep, the robot's last event before it); without it, clearances are
 measured against the recorded map. A truncated file gives what was recovered.
 """
 
@@ -23,7 +24,12 @@ from shapely.geometry import Polygon
 
 from nrobotic.platform.reader import Recording, Run, decode_run
 from nrobotic.platform.recorder import META_SCENARIO
-from nrobotic.platform.rundata import _distance, min_robot_clearance, summarize
+from nrobotic.platform.rundata import (
+    _distance,
+    contact_lines,
+    min_robot_clearance,
+    summarize,
+)
 
 
 def file_report(rec: Recording) -> dict[str, Any]:
@@ -91,11 +97,13 @@ def run_report(run: Run) -> dict[str, Any] | None:
     ids = run.mission_ids()
     robots: list[dict[str, Any]]
     ok: bool | None = None
+    found: list[dict[str, Any]] | None = None  # measured against the real objects only
     if run.scenario is not None:
         t0 = run.epoch_ns if run.epoch_ns is not None else min(
             (t[0][0] for t in d.trails.values() if t), default=0)
         summary = summarize(run.scenario, d, t0, ids)
         robots, ok = summary["robots"], bool(summary["ok"])
+        found = summary["contacts"]
     else:
         clear = min_robot_clearance(d)
         robots = []
@@ -142,6 +150,7 @@ def run_report(run: Run) -> dict[str, Any] | None:
         "discovered_obstacles": sum(1 for o in d.map.obstacles if o.source == "discovered")
         if d.map else 0,
         "notes": list(run.notes),
+        "contacts": found,
     }
 
 
@@ -265,4 +274,10 @@ def render_text(rep: dict[str, Any]) -> Any:
     ]
     lines += [f"note: {n}" for n in run["notes"]]
     parts.append(Text("\n".join(lines)))
+    found = run.get("contacts")
+    if found:
+        parts.append(Text("\n".join(contact_lines(found)), style="bold red"))
+    elif found is not None:
+        parts.append(Text("contacts: none (every recorded pose clear of the scenario's "
+                          "objects and of the other robots)"))
     return Group(*parts)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import shapely
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
@@ -126,6 +127,97 @@ def min_robot_clearance(data: RunData) -> dict[str, float]:
     return out
 
 
+@dataclass(frozen=True)
+class Contact:
+    """A stretch of a robot's recorded poses at which its disc overlapped something real:
+    a static obstacle (known or hidden), a moving object, or another robot's disc."""
+
+    robot: str
+    kind: str  #: "static", "moving" or "robot"
+    other: str  #: the obstacle's id (or "hidden 2", "obstacle 5"), or the robot's
+    start_s: float  #: simulated seconds since the run started
+    end_s: float
+    #: how far the robot's disc reached into the object at the worst pose, metres (> 0;
+    #: with its centre inside an object, its radius: the summary's clearances alike)
+    depth: float
+    x: float  #: where the robot was at the worst pose
+    y: float
+    before: str  #: the robot's last event before the contact ("kind: reason"), or ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"robot": self.robot, "kind": self.kind, "other": self.other,
+                "start_s": round(self.start_s, 3), "end_s": round(self.end_s, 3),
+                "depth": round(self.depth, 4), "x": round(self.x, 3), "y": round(self.y, 3),
+                "before": self.before}
+
+
+def _runs(mask: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """The ``[start, end)`` index ranges where ``mask`` holds."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def contacts(scenario: Scenario, data: RunData, t0_ns: int) -> list[Contact]:
+    """Every contact in the run, in time order: each stretch of consecutive poses at
+    which a robot's disc overlapped one object (static, moving) or one other robot."""
+    truth = GroundTruth.from_scenario(scenario)
+    statics = [*scenario.obstacles, *scenario.hidden_obstacles]
+    names = [o.id or f"obstacle {k}" for k, o in enumerate(scenario.obstacles)]
+    names += [o.id or f"hidden {k}" for k, o in enumerate(scenario.hidden_obstacles)]
+    movers = [o.id or f"moving {k}" for k, o in enumerate(scenario.dynamic_obstacles)]
+    geoms = np.array([o.geometry() for o in statics], dtype=object)
+    arrays = {rid: np.array(tr, dtype=float).reshape(-1, 4)
+              for rid, tr in data.trails.items() if tr}
+    out: list[Contact] = []
+    for rid, a in arrays.items():
+        t = (a[:, 0] - t0_ns) / 1e9
+        pts = shapely.points(a[:, 1:3])
+        gaps: list[tuple[str, str, npt.NDArray[np.float64]]] = []
+        if len(geoms):
+            d = np.asarray(shapely.distance(geoms[:, None], pts[None, :]), dtype=float)
+            gaps += [("static", names[k], d[k] - a[:, 3]) for k in range(len(geoms))]
+        for k, mo in enumerate(truth.dynamic):
+            # the object where it was, as the robot's position relative to its shape at 0
+            shape0, off0 = mo.shape_at(0.0), mo.offset(0.0)
+            off = np.array([mo.offset(float(tt)) for tt in t]).reshape(-1, 2) - off0
+            d = np.asarray(shapely.distance(shape0, shapely.points(a[:, 1:3] - off)),
+                           dtype=float)
+            gaps.append(("moving", movers[k], d - a[:, 3]))
+        for other, b in arrays.items():
+            if other <= rid:  # each pair once
+                continue
+            bx = np.interp(a[:, 0], b[:, 0], b[:, 1])
+            by = np.interp(a[:, 0], b[:, 0], b[:, 2])
+            # only while both were recorded: beyond b's trail, interp repeats its ends
+            both = (a[:, 0] >= b[0, 0]) & (a[:, 0] <= b[-1, 0])
+            g = np.where(both, np.hypot(a[:, 1] - bx, a[:, 2] - by) - a[:, 3] - b[0, 3],
+                         np.inf)
+            gaps.append(("robot", other, g))
+        events = sorted(data.events.get(rid, []), key=lambda e: e.stamp_ns)
+        stamps = [e.stamp_ns for e in events]
+        for kind, other, g in gaps:
+            for i, j in _runs(g < 0):
+                w = i + int(np.argmin(g[i:j]))
+                k = int(np.searchsorted(stamps, a[i, 0], side="right")) - 1
+                before = ": ".join(x for x in (events[k].kind, events[k].reason) if x) \
+                    if k >= 0 else ""
+                out.append(Contact(rid, kind, other, float(t[i]), float(t[j - 1]),
+                                   float(-g[w]), float(a[w, 1]), float(a[w, 2]), before))
+    return sorted(out, key=lambda c: (c.start_s, c.robot))
+
+
+def contact_lines(found: list[dict[str, Any]]) -> list[str]:
+    """One line per contact (as in a summary's ``contacts``), for people."""
+    what = {"static": "a static object", "moving": "a moving object", "robot": "robot"}
+    return [
+        f"contact: {c['robot']} touched {what.get(c['kind'], c['kind'])} {c['other']} "
+        f"by {c['depth']:.3f} m at ({c['x']:.2f}, {c['y']:.2f}), "
+        f"{c['start_s']:.2f}-{c['end_s']:.2f} s"
+        + (f"; last event before: {c['before']}" if c["before"] else "")
+        for c in found
+    ]
+
+
 def summarize(
     scenario: Scenario, data: RunData, t0_ns: int, mission_ids: list[str]
 ) -> dict[str, Any]:
@@ -200,6 +292,7 @@ def summarize(
         "discovered_obstacles": [
             [(round(x, 3), round(y, 3)) for x, y in g.exterior.coords[:-1]] for g in found
         ],
+        "contacts": [c.as_dict() for c in contacts(scenario, data, t0_ns)],
     }
 
 
