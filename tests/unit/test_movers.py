@@ -404,6 +404,31 @@ def test_escape_is_not_closed_by_the_returns_of_the_moving_object_itself() -> No
         agent.stop()
 
 
+def test_when_estimated_objects_close_every_way_out_the_latest_returns_still_count() -> None:
+    """Objects estimated off the map all round the robot (the trail of a moving object's
+    returns can be taken for some) close every way out: the returns of its latest sweep
+    still keep it from driving into what they show (a hidden pallet, traced)."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        agent.robot.vx = 2.0  # braking alone would take it a metre on, into the ring
+        disc = Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)
+        ring = Point(10.0, 10.0).buffer(1.5).difference(Point(10.0, 10.0).buffer(0.9))
+        assert isinstance(ring, Polygon)
+        agent._objects = [ring]
+        agent._last_hits = np.zeros((0, 2))
+        blind = agent.mover_keep_out(discs=[disc])
+        assert blind is not None and blind.target is not None
+        # returns where that way out ends
+        agent._last_hits = blind.target + 0.3 * np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]])
+        agent._escape_target = None
+        out = agent.mover_keep_out(discs=[disc])
+        assert out is not None and out.target is not None and out.kind != "none"
+        assert float(np.min(np.hypot(*(agent._last_hits - out.target).T))) > agent.radius
+    finally:
+        agent.stop()
+
+
 def test_escape_passes_near_an_unexplained_return_rather_than_stand_still() -> None:
     """When every way out, braking too, passes near some return the map does not explain
     (a wide cone's return can lie a metre off a shelf's face), the robot still gets out

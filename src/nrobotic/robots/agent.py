@@ -1871,13 +1871,17 @@ class RobotAgent:
                 ok &= np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) >= r
             return ok
 
-        def free(q: Array) -> npt.NDArray[np.bool_]:
-            """As ``on_map``, and clear of what the latest sweep saw off the map and of
-            the objects estimated there."""
+        def seen_free(q: Array) -> npt.NDArray[np.bool_]:
+            """As ``on_map``, and clear of what the latest sweep saw off the map."""
             ok = on_map(q)
             if seen is not None:
                 d, _ = seen.query(q, k=1, distance_upper_bound=touch)
                 ok &= ~np.isfinite(d)
+            return ok
+
+        def free(q: Array) -> npt.NDArray[np.bool_]:
+            """As ``seen_free``, and clear of the objects estimated off the map."""
+            ok = seen_free(q)
             if shown is not None:
                 ok &= ~np.asarray(shapely.contains_xy(shown, q[:, 0], q[:, 1]), dtype=bool)
             return ok
@@ -1902,6 +1906,13 @@ class RobotAgent:
             )
 
         out = choose(free)
+        if out.kind == "none" and shown is not None:
+            # every way out passes through an object estimated off the map (the trail
+            # of a moving object's returns can be taken for some): what the sensors
+            # show now still counts (traced in the replayed busy machine, seed 4: with
+            # the main aisle full of such estimates, r4 fled the forklift past the
+            # latest returns of a hidden pallet, into it)
+            out = choose(seen_free)
         if out.kind == "none":
             # every way out, braking too, passes near a return the sweep saw off the map
             # (a wide cone's return can lie a metre off a shelf): standing still in front
