@@ -429,6 +429,30 @@ def test_when_estimated_objects_close_every_way_out_the_latest_returns_still_cou
         agent.stop()
 
 
+def test_a_brake_right_after_an_escape_keeps_to_the_free_space() -> None:
+    """Braking along its motion would take the robot past its radius off a wall: right
+    after an escape it stops steered towards the place the escape was heading for; with
+    room to stop along its motion, or later, it just brakes."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(Polygon.from_bounds(0.0, 19.0, 60.0, 20.0), stopped=False)  # a wall
+        agent.robot.x, agent.robot.y = 10.0, 17.8  # 0.7 m from it
+        agent._brake_to = (np.array([14.0, 17.8]), agent.sim_s() + 3.0)
+        agent.robot.vx, agent.robot.vy = 1.0, 2.0  # would stop a metre on, past y = 18.5
+        cmd = agent.brake()
+        assert cmd[0] > 0.0 and abs(cmd[1]) < 1e-9  # along the wall, towards the place
+        assert float(np.linalg.norm(cmd)) < agent.robot.speed  # and slowing down
+        agent.robot.vx, agent.robot.vy = 1.0, 0.3  # room to stop along its motion
+        assert np.array_equal(agent.brake(), np.zeros(2))
+        agent.robot.vx, agent.robot.vy = 1.0, 2.0
+        clock.advance(3.5)  # the escape ended long ago
+        assert np.array_equal(agent.brake(), np.zeros(2)) and agent._brake_to is None
+    finally:
+        agent.stop()
+
+
 def test_escape_passes_near_an_unexplained_return_rather_than_stand_still() -> None:
     """When every way out, braking too, passes near some return the map does not explain
     (a wide cone's return can lie a metre off a shelf's face), the robot still gets out

@@ -1806,8 +1806,7 @@ class RobotAgent:
             discs = self._mover_discs()
         if not discs:
             self._left_path = self._left_path or self._escaping
-            self._escaping = False
-            self._escape_target = None
+            self._escape_ended()
             return None
         o = self.opts
         p = self.position
@@ -1832,10 +1831,10 @@ class RobotAgent:
         if gap >= need:
             if self._escaping:
                 self._left_path = True
-            self._escaping = False
-            self._escape_target = None
+            self._escape_ended()
             return None
         self._escaping = True
+        self._brake_to = None
         robots = [
             Disc(ot.pose.x, ot.pose.y, ot.pose.vx, ot.pose.vy, ot.pose.radius + 0.2, 1.0, 2.0)
             for _, ot in self.live_others()
@@ -1997,6 +1996,16 @@ class RobotAgent:
         """Getting out of a moving object's way."""
         return self._escaping
 
+    _brake_to: tuple[Array, float] | None = None
+
+    def _escape_ended(self) -> None:
+        """Out of the moving objects' way (or none left): the place the escape was
+        heading for is where a brake right after it steers to, for a few seconds."""
+        if self._escaping and self._escape_target is not None:
+            self._brake_to = (self._escape_target, self.sim_s() + 3.0)
+        self._escaping = False
+        self._escape_target = None
+
     def tick_dt(self, elapsed_s: float) -> float:
         """How far a tick ``elapsed_s`` after the last one moves the robot, seconds.
 
@@ -2028,8 +2037,33 @@ class RobotAgent:
             self.clock.sleep(max(0.0, period - spent))
 
     def brake(self) -> Array:
-        """Full deceleration towards standstill."""
-        return np.zeros(2)
+        """Full deceleration towards standstill; right after an escape, when braking
+        along the robot's motion would leave the free space, a stop steered towards the
+        place the escape was heading for (its motion there was checked in free space).
+        Traced in the replayed busy machine: r3 headed for a place just off a shelf, its
+        late ticks carried it across its line to it, and braking along its motion once
+        the forklift had gone by slid it 4 cm into the shelf."""
+        if self._brake_to is None:
+            return np.zeros(2)
+        target, until = self._brake_to
+        speed = self.robot.speed
+        if speed < 0.05 or self.sim_s() > until:
+            self._brake_to = None
+            return np.zeros(2)
+        p = self.position
+        v = np.array([self.robot.vx, self.robot.vy])
+        stop = stopping_distance(speed, self.spec.max_accel)
+        line = p + np.linspace(0.0, 1.0, 8)[1:, None] * (v / speed * (stop + 0.05))[None, :]
+        if bool(self._free_world()[1].contains(line).all()):
+            return np.zeros(2)
+        d = target - p
+        dist = float(np.linalg.norm(d))
+        if dist < 1e-6:
+            return np.zeros(2)
+        # aimed a stopping distance on towards that place (no further than it): the
+        # command is slower than the robot, which brakes while it turns towards it
+        aim = p + d / dist * min(dist, stop)
+        return toward(p, aim, self.spec.max_speed, self.spec.max_accel)
 
 
 def _clusters(
