@@ -241,8 +241,6 @@ class Run:
     liveliness: list[Liveliness] = field(default_factory=list)
     replans: list[ReplanRequest] = field(default_factory=list)
     reports: list[ObstacleReport] = field(default_factory=list)
-    #: the moving objects each robot tracked and shared
-    movers: list[MoversMsg] = field(default_factory=list)
     nrobotic_messages: int = 0
     undecodable: Counter[str] = field(default_factory=Counter)
     unknown_schemas: set[str] = field(default_factory=set)
@@ -305,8 +303,6 @@ def decode_run(rec: Recording) -> Run:
             run.replans.append(msg)
         elif isinstance(msg, ObstacleReport):
             run.reports.append(msg)
-        elif isinstance(msg, MoversMsg):
-            run.movers.append(msg)
     if run.unknown_schemas:
         run.notes.append("schemas this version does not know were left out: "
                          + ", ".join(sorted(run.unknown_schemas)))

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
 from nrobotic.messages import (
@@ -27,7 +27,7 @@ from nrobotic.messages import (
 from nrobotic.planner import make_planner
 from nrobotic.planner.scenario import Scenario
 from nrobotic.planner.world import World
-from nrobotic.robots.groundtruth import GroundTruth
+from nrobotic.robots.groundtruth import GroundTruth, MovingObstacle
 
 
 @dataclass
@@ -92,16 +92,42 @@ def min_static_clearance(truth: GroundTruth, trail: list[tuple[int, float, float
     return float(d.min()) - r
 
 
+def _seconds(trail: list[tuple[int, float, float, float]], t0_ns: int) -> npt.NDArray[np.float64]:
+    """A trail's stamps as seconds since ``t0_ns`` (from the integers: exact to the ns)."""
+    return np.array([(s - t0_ns) / 1e9 for s, _, _, _ in trail], dtype=float)
+
+
+def _moving_gaps(mo: MovingObstacle, t: npt.NDArray[np.float64], a: npt.NDArray[np.float64]
+                 ) -> npt.NDArray[np.float64]:
+    """Per pose of a trail array ``a`` ``(N, 4)`` (stamp, x, y, radius) at times ``t``
+    (simulated s), the gap between the robot's disc and the moving object, metres."""
+    # the robot's position relative to the object's shape at 0
+    shape0, off0 = mo.shape_at(0.0), mo.offset(0.0)
+    off = np.array([mo.offset(float(tt)) for tt in t]).reshape(-1, 2) - off0
+    d = np.asarray(shapely.distance(shape0, shapely.points(a[:, 1:3] - off)), dtype=float)
+    return np.asarray(d - a[:, 3], dtype=float)
+
+
 def min_moving_clearance(
     truth: GroundTruth, trail: list[tuple[int, float, float, float]], t0_ns: int
 ) -> float:
     """Smallest distance from the robot's disc to a moving object where it was, metres."""
-    best = math.inf
-    for stamp, x, y, rad in trail:
-        t = (stamp - t0_ns) / 1e9
-        for g in truth.at(t):
-            best = min(best, float(g.distance(Point(x, y))) - rad)
-    return best
+    if not trail or not truth.dynamic:
+        return math.inf
+    a, t = np.array(trail, dtype=float), _seconds(trail, t0_ns)
+    return min(float(_moving_gaps(mo, t, a).min()) for mo in truth.dynamic)
+
+
+def _robot_gaps(
+    a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Per pose of trail array ``a``, the gap between its disc and ``b``'s at the same
+    time (``b`` interpolated; held at its ends beyond them), and whether ``b`` was
+    recorded then."""
+    bx = np.interp(a[:, 0], b[:, 0], b[:, 1])
+    by = np.interp(a[:, 0], b[:, 0], b[:, 2])
+    gap = np.hypot(a[:, 1] - bx, a[:, 2] - by) - a[:, 3] - b[0, 3]
+    return gap, (a[:, 0] >= b[0, 0]) & (a[:, 0] <= b[-1, 0])
 
 
 def min_robot_clearance(data: RunData) -> dict[str, float]:
@@ -117,11 +143,7 @@ def min_robot_clearance(data: RunData) -> dict[str, float]:
             ta, tb = arrays[a], arrays[b]
             if len(ta) == 0 or len(tb) == 0:
                 continue
-            # each pose of a against b's pose nearest in time (b interpolated)
-            bx = np.interp(ta[:, 0], tb[:, 0], tb[:, 1])
-            by = np.interp(ta[:, 0], tb[:, 0], tb[:, 2])
-            gap = np.hypot(ta[:, 1] - bx, ta[:, 2] - by) - ta[:, 3] - tb[0, 3]
-            g = float(gap.min())
+            g = float(_robot_gaps(ta, tb)[0].min())
             out[a] = min(out[a], g)
             out[b] = min(out[b], g)
     return out
@@ -157,10 +179,12 @@ def _runs(mask: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def contacts(scenario: Scenario, data: RunData, t0_ns: int) -> list[Contact]:
+def contacts(scenario: Scenario, data: RunData, t0_ns: int,
+             truth: GroundTruth | None = None) -> list[Contact]:
     """Every contact in the run, in time order: each stretch of consecutive poses at
-    which a robot's disc overlapped one object (static, moving) or one other robot."""
-    truth = GroundTruth.from_scenario(scenario)
+    which a robot's disc overlapped one object (static, moving) or one other robot
+    (``truth``: the scenario's, if already made)."""
+    truth = GroundTruth.from_scenario(scenario) if truth is None else truth
     statics = [*scenario.obstacles, *scenario.hidden_obstacles]
     names = [o.id or f"obstacle {k}" for k, o in enumerate(scenario.obstacles)]
     names += [o.id or f"hidden {k}" for k, o in enumerate(scenario.hidden_obstacles)]
@@ -170,29 +194,19 @@ def contacts(scenario: Scenario, data: RunData, t0_ns: int) -> list[Contact]:
               for rid, tr in data.trails.items() if tr}
     out: list[Contact] = []
     for rid, a in arrays.items():
-        t = (a[:, 0] - t0_ns) / 1e9
+        t = _seconds(data.trails[rid], t0_ns)
         pts = shapely.points(a[:, 1:3])
         gaps: list[tuple[str, str, npt.NDArray[np.float64]]] = []
         if len(geoms):
             d = np.asarray(shapely.distance(geoms[:, None], pts[None, :]), dtype=float)
             gaps += [("static", names[k], d[k] - a[:, 3]) for k in range(len(geoms))]
-        for k, mo in enumerate(truth.dynamic):
-            # the object where it was, as the robot's position relative to its shape at 0
-            shape0, off0 = mo.shape_at(0.0), mo.offset(0.0)
-            off = np.array([mo.offset(float(tt)) for tt in t]).reshape(-1, 2) - off0
-            d = np.asarray(shapely.distance(shape0, shapely.points(a[:, 1:3] - off)),
-                           dtype=float)
-            gaps.append(("moving", movers[k], d - a[:, 3]))
+        gaps += [("moving", movers[k], _moving_gaps(mo, t, a))
+                 for k, mo in enumerate(truth.dynamic)]
         for other, b in arrays.items():
             if other <= rid:  # each pair once
                 continue
-            bx = np.interp(a[:, 0], b[:, 0], b[:, 1])
-            by = np.interp(a[:, 0], b[:, 0], b[:, 2])
-            # only while both were recorded: beyond b's trail, interp repeats its ends
-            both = (a[:, 0] >= b[0, 0]) & (a[:, 0] <= b[-1, 0])
-            g = np.where(both, np.hypot(a[:, 1] - bx, a[:, 2] - by) - a[:, 3] - b[0, 3],
-                         np.inf)
-            gaps.append(("robot", other, g))
+            gap, both = _robot_gaps(a, b)
+            gaps.append(("robot", other, np.where(both, gap, np.inf)))
         events = sorted(data.events.get(rid, []), key=lambda e: e.stamp_ns)
         stamps = [e.stamp_ns for e in events]
         for kind, other, g in gaps:
@@ -292,7 +306,7 @@ def summarize(
         "discovered_obstacles": [
             [(round(x, 3), round(y, 3)) for x, y in g.exterior.coords[:-1]] for g in found
         ],
-        "contacts": [c.as_dict() for c in contacts(scenario, data, t0_ns)],
+        "contacts": [c.as_dict() for c in contacts(scenario, data, t0_ns, truth)],
     }
 
 
