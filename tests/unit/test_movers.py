@@ -16,6 +16,7 @@ from nrobotic.platform.recorder import model_for_key
 from nrobotic.robots.agent import AgentOptions, RobotAgent
 from nrobotic.robots.movers import (
     Disc,
+    Escape,
     MoverTracks,
     Sighting,
     escape,
@@ -425,6 +426,47 @@ def test_when_estimated_objects_close_every_way_out_the_latest_returns_still_cou
         out = agent.mover_keep_out(discs=[disc])
         assert out is not None and out.target is not None and out.kind != "none"
         assert float(np.min(np.hypot(*(agent._last_hits - out.target).T))) > agent.radius
+    finally:
+        agent.stop()
+
+
+def _escape_gap_to(agent: RobotAgent, out: Escape, poly: Polygon) -> float:
+    """How far the motion towards ``out``'s place keeps off ``poly``, less the radius."""
+    assert out.target is not None
+    v = np.array([agent.robot.vx, agent.robot.vy])
+    traj = rollout_targets(agent.position, v, out.target[None], agent.spec.max_speed,
+                           agent.spec.max_accel, 0.1, 40)[0]
+    return float(shapely.distance(poly, shapely.points(traj)).min()) - agent.radius
+
+
+def test_an_escape_keeps_a_margin_off_an_object_whose_outline_is_an_estimate() -> None:
+    """An object the robot sensed is only as big as its outline as estimated (short of
+    a hidden pallet's corner by 0.2 m, traced): the way out keeps ``escape_margin`` more
+    off it where there is room (here: past its corner at 1 cm, without it); standing
+    nearer than that, the robot still gets out, keeping what it has less 5 cm."""
+    box = Polygon.from_bounds(9.69, 11.55, 13.08, 15.15)  # north-east of the robot
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(box, stopped=False)
+        agent._last_hits = np.zeros((0, 2))
+        disc = Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)
+        out = agent.mover_keep_out(discs=[disc])
+        assert out is not None and out.kind == "aside"
+        assert _escape_gap_to(agent, out, box) >= agent.opts.escape_margin - 0.02
+    finally:
+        agent.stop()
+    near = Polygon.from_bounds(4.0, 10.6, 16.0, 12.0)  # 0.1 m off the robot's disc
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(near, stopped=False)
+        agent._last_hits = np.zeros((0, 2))
+        out = agent.mover_keep_out(discs=[Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)])
+        assert out is not None and out.kind == "aside"
+        assert _escape_gap_to(agent, out, near) >= 0.05 - 0.01
     finally:
         agent.stop()
 

@@ -171,6 +171,11 @@ class AgentOptions(BaseModel):
         "along its heading, both ways, as far as the map's known obstacles and bounds leave "
         "room for the moving object",
     )
+    escape_margin: float = Field(
+        default=0.15, ge=0,
+        description="getting out of a moving object's way, the robot keeps this much "
+        "more off the objects whose outline is an estimate, where it can, metres",
+    )
     escape_late_tick_s: float = Field(
         default=1.0, gt=0,
         description="a control tick that comes late while the robot gets out of a moving "
@@ -1885,6 +1890,15 @@ class RobotAgent:
                 ok &= ~np.asarray(shapely.contains_xy(shown, q[:, 0], q[:, 1]), dtype=bool)
             return ok
 
+        room = self._room_off_estimates(objects)
+
+        def roomy(q: Array) -> npt.NDArray[np.bool_]:
+            """As ``free``, and a margin off every object whose outline is an estimate."""
+            ok = free(q)
+            if room is not None:
+                ok &= ~np.asarray(shapely.contains_xy(room, q[:, 0], q[:, 1]), dtype=bool)
+            return ok
+
         ways = self.mover_ways(discs, standing_in=True)
 
         def out_of_ways(q: Array) -> npt.NDArray[np.bool_]:
@@ -1904,7 +1918,10 @@ class RobotAgent:
                 path_rollout=along,
             )
 
-        out = choose(free)
+        out = choose(roomy if room is not None else free)
+        if out.kind == "none" and room is not None:
+            # no way out keeps the margin: the outlines as estimated still count
+            out = choose(free)
         if out.kind == "none" and shown is not None:
             # every way out passes through an object estimated off the map (the trail
             # of a moving object's returns can be taken for some): what the sensors
@@ -1923,6 +1940,45 @@ class RobotAgent:
 
     _trigger_ns: int | None = None
     _shown: tuple[tuple[Polygon, ...], BaseGeometry | None] = ((), None)
+
+    _room: tuple[object, tuple[Polygon, ...], BaseGeometry | None] = (None, (), None)
+
+    def _room_off_estimates(self, objects: list[Polygon]) -> BaseGeometry | None:
+        """The objects whose outline is an estimate (those on the map that robots
+        discovered, those this robot sensed, ``objects`` the sensors show off the map)
+        grown by the robot's radius and ``escape_margin``, prepared; None without any.
+
+        An estimated outline can fall short of the object, most at its corners (traced
+        in a process run of warehouse6: a hidden pallet's outline lay 0.2 m inside its
+        corner, a robot fleeing the forklift passed the outline at exactly its radius,
+        and touched the pallet by 4 cm). Where the robot stands nearer than that, the
+        margin is what it has less 5 cm (rounded down to 5 cm): never a rule it breaks
+        by standing still."""
+        m = self.opts.escape_margin
+        if m <= 0:
+            return None
+        geoms: list[BaseGeometry] = [
+            Polygon(ob.polygon, ob.holes) for ob in self.map_msg.obstacles
+            if ob.source == "discovered"
+        ]
+        geoms += self.sensed
+        geoms += objects
+        if not geoms:
+            return None
+        here = Point(self.robot.x, self.robot.y)
+        near = min(float(g.distance(here)) for g in geoms) - self.radius
+        m = min(m, math.floor(max(near - 0.05, 0.0) / 0.05) * 0.05)
+        if m <= 1e-9:
+            return None
+        key = (self.map_msg.version, self._sensed_version, round(m, 2))
+        held = tuple(objects)  # held, so that the same objects are the same ones
+        old_key, old_held, room = self._room
+        if old_key != key or len(held) != len(old_held) \
+                or any(a is not b for a, b in zip(held, old_held, strict=True)):
+            room = shapely.union_all(geoms).buffer(self.radius + m)
+            shapely.prepare(room)
+            self._room = (key, held, room)
+        return room
 
     def _shown_objects(self, objects: list[Polygon]) -> BaseGeometry | None:
         """``objects`` grown by the robot's radius, prepared; kept while they are the
