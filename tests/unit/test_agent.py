@@ -939,3 +939,47 @@ def test_a_robot_within_the_gap_of_another_is_blocked_only_by_a_path_leading_clo
         assert with_path((12.0, 12.0)) == ("a", True)  # past it, closer at first
     finally:
         sim.close()
+
+
+def test_a_robot_holding_inside_a_moving_objects_way_drives_out_of_it_round_the_shelf() -> None:
+    """Holding for another robot inside the way of a moving object whose motion is sure
+    (a forklift coming along the aisle, far off yet), the robot drives out of the way by
+    the shortest way, round the shelf's end (no straight move gets it out), rather than
+    hold there until the object is near (traced in the replayed busy machine, seed 19).
+    Not for an object whose motion is not sure, nor with no way out within reach."""
+    from nrobotic.robots.movers import Disc
+
+    shelves = [Polygon.from_bounds(10, 0, 20, 10), Polygon.from_bounds(10, 18, 20, 30)]
+    scn = parse_scenario({
+        "name": "aisle", "bounds": [0, 0, 40, 30],
+        "obstacles": [{"id": f"s{k}", "polygon": [list(c) for c in s.exterior.coords[:-1]]}
+                      for k, s in enumerate(shelves)],
+        "robots": [{"id": "r", "start": [13, 16], "radius": 0.8, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [2, 16]}],
+    })
+    forklift = Disc(38.0, 14.0, -3.0, 0.0, 3.8, sure=True)  # its way covers the aisle
+    for disc, reach, leaves in ((forklift, 12.0, True),
+                                (Disc(38.0, 14.0, -3.0, 0.0, 3.8, sure=False), 12.0, False),
+                                (forklift, 3.0, False)):
+        sim = Sim(scn)
+        (agent,) = sim.agents
+        agent.opts = agent.opts.model_copy(update={"leave_way_m": reach})
+        try:
+            sim.step()
+            assert agent.mission is not None and agent.path is not None
+            assert agent.leave_way([disc], "x") is leaves
+            assert agent.aside is leaves
+            if not leaves:
+                continue
+            path = agent.path
+            walls = shapely.union_all(shelves)
+            segs = shapely.linestrings(np.stack([path[:-1], path[1:]], axis=1))
+            assert (shapely.distance(walls, segs) >= agent.radius - 1e-6).all()
+            assert path[:, 0].min() <= 10.0 - agent.radius + 1e-6  # round the west end
+            way = agent.mover_ways([disc], standing_in=True)
+            end = Point(*path[-1])
+            assert all(w.distance(end) >= agent.radius + 0.3 - 0.01 for w in way)
+            last = sim.data.events["r"][-1]
+            assert last.kind == "yielding" and last.reason.startswith("leaving a moving object")
+        finally:
+            sim.close()
