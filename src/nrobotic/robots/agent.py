@@ -27,7 +27,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TypeVar
 
 import numpy as np
@@ -83,10 +83,8 @@ from nrobotic.robots.movers import (
     min_gap,
     return_covariances,
     toward,
-    velocity_fan,
 )
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
-from nrobotic.robots.wayout import way_out
 
 #: the messages robots send about themselves (each names its robot_id)
 _Sent = TypeVar("_Sent", Pose, PathMsg, MoversMsg)
@@ -172,11 +170,6 @@ class AgentOptions(BaseModel):
         description="a straight lane in a corridor (known obstacles on both sides) goes on "
         "along its heading, both ways, as far as the map's known obstacles and bounds leave "
         "room for the moving object",
-    )
-    leave_way_m: float = Field(
-        default=12.0, ge=0,
-        description="a robot holding for another inside a moving object's way drives out "
-        "of it by the shortest way within this distance (0: it holds there), metres",
     )
     escape_margin: float = Field(
         default=0.15, ge=0,
@@ -1118,99 +1111,15 @@ class RobotAgent:
     _stopped_plan: tuple[str, int | None, str] | None = None
 
     def _clear_of_robots(self, p: Array, targets: Array) -> npt.NDArray[np.bool_]:
-        """Which straight moves from ``p`` (one point, or one per target) to ``targets``
-        keep clear of the other robots' discs where they are now (their radii, ours and
-        a third of the margin)."""
-        starts = np.broadcast_to(p, targets.shape)
-        return self._clear_of_robots_geoms(shapely.linestrings(np.stack([starts, targets], 1)))
-
-    def _clear_of_robots_geoms(self, geoms: npt.NDArray[np.object_]) -> npt.NDArray[np.bool_]:
-        """Which of ``geoms`` keep clear of the other robots' discs where they are now."""
-        ok = np.ones(len(geoms), dtype=bool)
+        """Which straight moves from ``p`` to ``targets`` keep clear of the other robots'
+        discs where they are now (their radii, ours and a third of the margin)."""
+        segs = shapely.linestrings(
+            np.stack([np.repeat(p[None], len(targets), 0), targets], axis=1))
+        ok = np.ones(len(targets), dtype=bool)
         for _, o in self.live_others():
             gap = self.radius + o.pose.radius + self.opts.robot_margin / 3
-            ok &= ~np.asarray(shapely.dwithin(geoms, Point(o.pose.x, o.pose.y), gap), dtype=bool)
+            ok &= ~np.asarray(shapely.dwithin(segs, Point(o.pose.x, o.pose.y), gap), dtype=bool)
         return ok
-
-    def _aside_clear(self) -> bool:
-        """The rest of a temporary path (stepping aside, leaving a moving object's way)
-        keeps clear of the other robots where they are now."""
-        assert self.path is not None
-        rest = self.ahead(math.inf)
-        if rest is None:
-            return bool(self._clear_of_robots(self.position, self.path[-1:])[0])
-        return bool(self._clear_of_robots_geoms(np.array([rest], dtype=object))[0])
-
-    _leave_tried = -math.inf
-
-    def leave_way(self, discs: list[Disc], rid: str) -> bool:
-        """Holding for robot ``rid`` inside the way of a moving object whose motion is
-        sure, the robot drives out of that way now, by the shortest way through the free
-        space within ``leave_way_m`` (:func:`way_out`; a temporary path, as when stepping
-        aside), to where its disc keeps 0.3 m off every such way; False if it stands in
-        none, or none has a way out that near.
-
-        Else it holds there until the object comes within the escape's horizon, when the
-        way out may be gone (traced in the replayed busy machine, seed 19: r1 held for r5
-        5 s at the main aisle's edge inside the forklift's way, which covers the aisle
-        between two shelves; the way out of it, round the shelf's end into the
-        cross-aisle, no straight move reaches; fleeing late across the aisle, it stopped
-        in the forklift's way)."""
-        reach = self.opts.leave_way_m
-        moving = [d for d in discs if d.sure and math.hypot(d.vx, d.vy) >= 0.5]
-        if reach <= 0 or not moving or self.mission is None:
-            return False
-        here = Point(self.robot.x, self.robot.y)
-        if not any(w.distance(here) < self.radius
-                   for w in self.mover_ways(moving, standing_in=True)):
-            return False
-        t = self.sim_s()
-        if t - self._leave_tried < 1.0:  # a search costs some 10-30 ms: once a second
-            return False
-        self._leave_tried = t
-        # out of the way whichever its heading, as filtered or turned to either side by
-        # its uncertainty: far off, a few degrees put the way metres aside (traced: a
-        # robot beside the main aisle took a way pointing at it for the forklift's, and
-        # left it into the aisle)
-        ways = self.mover_ways([replace(d, vx=vx, vy=vy) for d in moving
-                                for vx, vy in velocity_fan(d)], standing_in=True)
-        world = world_from_map(self.map_msg, self.radius + self.opts.clearance * 0.3, self.sensed)
-        shown = self._shown_objects(self._objects)
-        others = [(o.pose.x, o.pose.y, self.radius + o.pose.radius + self.opts.robot_margin / 3)
-                  for _, o in self.live_others()]
-        way_union = shapely.union_all(ways)
-        shapely.prepare(way_union)
-
-        def free(q: Array) -> npt.NDArray[np.bool_]:
-            ok = world.points_free(q)
-            if shown is not None:
-                ok &= ~np.asarray(shapely.contains_xy(shown, q[:, 0], q[:, 1]), dtype=bool)
-            for x, y, gap in others:
-                ok &= np.hypot(q[:, 0] - x, q[:, 1] - y) >= gap
-            return ok
-
-        def out(q: Array) -> npt.NDArray[np.bool_]:
-            near = shapely.dwithin(way_union, shapely.points(q), self.radius + 0.3)
-            return ~np.asarray(near, dtype=bool)
-
-        def valid(a: Array, b: Array) -> npt.NDArray[np.bool_]:
-            ok = world.segments_valid(a, b) & self._clear_of_robots(a, b)
-            if shown is not None:
-                segs = shapely.linestrings(np.stack([a, b], 1))
-                ok &= ~np.asarray(shapely.intersects(shown, segs), dtype=bool)
-            return ok
-
-        path = way_out(self.position, free, out, valid, reach=reach)
-        if path is None or len(path) < 2:
-            return False
-        self.plan_no += 1
-        self.path = path
-        self.follower = PathFollower(self.path)
-        self.state = "yielding"
-        self.event("yielding", f"leaving a moving object's way while holding for robot {rid}",
-                   robot=rid)
-        self.aside = True
-        return True
 
     def tick(self, dt: float) -> None:
         t = self.sim_s()
@@ -1367,7 +1276,10 @@ class RobotAgent:
                                       "no path after braking for an object"):
                 return self.brake()
         # other robots
-        if self.aside and self.path is not None and not self._aside_clear():
+        if (
+            self.aside and self.path is not None
+            and not self._clear_of_robots(self.position, self.path[-1:])[0]
+        ):
             return self.brake()  # stepping aside: never into another robot (it moved)
         if not self.aside:
             way = self.in_the_way_of()
@@ -1385,9 +1297,7 @@ class RobotAgent:
                     self.hold_since = t
                     self.state = "yielding"
                     self.event("yielding", f"holding for robot {rid}", robot=rid)
-                if self.leave_way(discs, rid):
-                    return self.brake()
-                if t - self.hold_since > self.opts.wait_limit_s and self.robot.speed < 0.05:
+                elif t - self.hold_since > self.opts.wait_limit_s and self.robot.speed < 0.05:
                     self.hold_since = None
 
                     def hold_on() -> None:  # nothing better: keep holding

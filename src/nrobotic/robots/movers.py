@@ -328,7 +328,7 @@ def gaps_and_contact(
     t = dt * np.arange(1, steps + 1)
     for d in discs:
         rad = d.radius + d.grow * np.minimum(t, d.grow_s)
-        for vx, vy in velocity_fan(d):
+        for vx, vy in _velocity_fan(d):
             cx = d.x + vx * t
             cy = d.y + vy * t
             gap = np.hypot(traj[:, :, 0] - cx, traj[:, :, 1] - cy) - rad - own_radius
@@ -339,7 +339,7 @@ def gaps_and_contact(
     return best, contact
 
 
-def velocity_fan(d: Disc) -> list[tuple[float, float]]:
+def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
     """The disc's velocity, and with a ``spread`` also the velocity moved
     ``FAN_SIGMAS`` standard deviations across its heading to either side (the
     speed kept): a sonar pins an object's motion along the line of sight long
