@@ -439,36 +439,31 @@ def _escape_gap_to(agent: RobotAgent, out: Escape, poly: Polygon) -> float:
     return float(shapely.distance(poly, shapely.points(traj)).min()) - agent.radius
 
 
+def _fleeing_past(poly: Polygon) -> tuple[float, float]:
+    """Robot "a" at (10, 10), ``poly`` reported as sensed, a moving object coming from
+    the east: how far its way out keeps off ``poly`` (less its radius), and its margin."""
+    agent, _bus, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        agent._put = lambda key, msg: None  # type: ignore[method-assign]
+        agent._report(poly, stopped=False)
+        agent._last_hits = np.zeros((0, 2))
+        out = agent.mover_keep_out(discs=[Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)])
+        assert out is not None and out.kind == "aside"
+        return _escape_gap_to(agent, out, poly), agent.opts.escape_margin
+    finally:
+        agent.stop()
+
+
 def test_an_escape_keeps_a_margin_off_an_object_whose_outline_is_an_estimate() -> None:
     """An object the robot sensed is only as big as its outline as estimated (short of
     a hidden pallet's corner by 0.2 m, traced): the way out keeps ``escape_margin`` more
     off it where there is room (here: past its corner at 1 cm, without it); standing
     nearer than that, the robot still gets out, keeping what it has less 5 cm."""
-    box = Polygon.from_bounds(9.69, 11.55, 13.08, 15.15)  # north-east of the robot
-    agent, _bus, clock = _agent_pair()
-    try:
-        clock.advance(1.0)
-        agent._put = lambda key, msg: None  # type: ignore[method-assign]
-        agent._report(box, stopped=False)
-        agent._last_hits = np.zeros((0, 2))
-        disc = Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)
-        out = agent.mover_keep_out(discs=[disc])
-        assert out is not None and out.kind == "aside"
-        assert _escape_gap_to(agent, out, box) >= agent.opts.escape_margin - 0.02
-    finally:
-        agent.stop()
-    near = Polygon.from_bounds(4.0, 10.6, 16.0, 12.0)  # 0.1 m off the robot's disc
-    agent, _bus, clock = _agent_pair()
-    try:
-        clock.advance(1.0)
-        agent._put = lambda key, msg: None  # type: ignore[method-assign]
-        agent._report(near, stopped=False)
-        agent._last_hits = np.zeros((0, 2))
-        out = agent.mover_keep_out(discs=[Disc(16.0, 10.0, -3.0, 0.0, 1.0, sure=True)])
-        assert out is not None and out.kind == "aside"
-        assert _escape_gap_to(agent, out, near) >= 0.05 - 0.01
-    finally:
-        agent.stop()
+    gap, margin = _fleeing_past(Polygon.from_bounds(9.69, 11.55, 13.08, 15.15))  # north-east
+    assert gap >= margin - 0.02
+    gap, _ = _fleeing_past(Polygon.from_bounds(4.0, 10.6, 16.0, 12.0))  # 0.1 m off its disc
+    assert gap >= 0.05 - 0.01
 
 
 def test_a_brake_right_after_an_escape_keeps_to_the_free_space() -> None:
