@@ -1942,6 +1942,7 @@ class RobotAgent:
     _shown: tuple[tuple[Polygon, ...], BaseGeometry | None] = ((), None)
 
     _room: tuple[object, tuple[Polygon, ...], BaseGeometry | None] = (None, (), None)
+    _outlines: tuple[object, list[Polygon]] = (None, [])
 
     def _room_off_estimates(self, objects: list[Polygon]) -> BaseGeometry | None:
         """The objects whose outline is an estimate (those on the map that robots
@@ -1957,12 +1958,12 @@ class RobotAgent:
         m = self.opts.escape_margin
         if m <= 0:
             return None
-        geoms: list[BaseGeometry] = [
-            Polygon(ob.polygon, ob.holes) for ob in self.map_msg.obstacles
-            if ob.source == "discovered"
-        ]
-        geoms += self.sensed
-        geoms += objects
+        outlines = (self.map_msg.version, self._sensed_version)
+        if self._outlines[0] != outlines:  # made once per map and sensed objects
+            found = [Polygon(ob.polygon, ob.holes) for ob in self.map_msg.obstacles
+                     if ob.source == "discovered"]
+            self._outlines = (outlines, [*found, *self.sensed])
+        geoms = [*self._outlines[1], *objects]
         if not geoms:
             return None
         here = Point(self.robot.x, self.robot.y)
@@ -1970,11 +1971,10 @@ class RobotAgent:
         m = min(m, math.floor(max(near - 0.05, 0.0) / 0.05) * 0.05)
         if m <= 1e-9:
             return None
-        key = (self.map_msg.version, self._sensed_version, round(m, 2))
+        key = (*outlines, round(m, 2))
         held = tuple(objects)  # held, so that the same objects are the same ones
         old_key, old_held, room = self._room
-        if old_key != key or len(held) != len(old_held) \
-                or any(a is not b for a, b in zip(held, old_held, strict=True)):
+        if old_key != key or not _same_objects(held, old_held):
             room = shapely.union_all(geoms).buffer(self.radius + m)
             shapely.prepare(room)
             self._room = (key, held, room)
@@ -1984,8 +1984,7 @@ class RobotAgent:
         """``objects`` grown by the robot's radius, prepared; kept while they are the
         same (the estimator keeps its polygons between sweeps, the escape runs every tick)."""
         key = tuple(objects)  # held, so that the same objects are the same ones
-        old = self._shown[0]
-        if len(key) != len(old) or any(a is not b for a, b in zip(key, old, strict=True)):
+        if not _same_objects(key, self._shown[0]):
             shown = shapely.union_all(objects).buffer(self.radius) if objects else None
             if shown is not None:
                 shapely.prepare(shown)
@@ -2120,6 +2119,11 @@ class RobotAgent:
         # command is slower than the robot, which brakes while it turns towards it
         aim = p + d / dist * min(dist, stop)
         return toward(p, aim, self.spec.max_speed, self.spec.max_accel)
+
+
+def _same_objects(a: tuple[Polygon, ...], b: tuple[Polygon, ...]) -> bool:
+    """The same objects (not equal ones: the very same), in the same order."""
+    return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
 
 
 def _clusters(
