@@ -182,6 +182,7 @@ class Lanes:
             for a in np.arange(-TURN_STEPS, TURN_STEPS + 1) * coarse:
                 best = self._turned(lane, u, hw, float(a), best)
             at = math.atan2(float(best[1][1]), float(best[1][0])) - math.atan2(u[1], u[0])
+            at = (at + math.pi) % (2.0 * math.pi) - math.pi
             for a in (at - coarse / 2, at + coarse / 2):
                 best = self._turned(lane, u, hw, float(a), best)
             fit = (best[1], best[2], hw, True)
