@@ -168,15 +168,6 @@ def test_a_lane_whose_heading_was_measured_a_few_degrees_off_goes_on_along_the_a
     x0, y0, x1, y1 = strip.bounds
     assert x0 < 0.5 and 79.0 < x1 <= 80.0 + 1e-9, strip.bounds
     assert 17.0 < y0 < y1 < 23.5
-    # a lane that bends out of the aisle is still not extended
-    bent = Lanes()
-    for x in np.arange(40.0, 50.0, 1.0):
-        bent.add(float(x), 20.0, 3.0, 0.0, 1.5)
-    for y in np.arange(21.0, 30.0, 1.0):
-        bent.add(50.0, float(y), 0.0, 3.0, 1.5)
-    before = [s.bounds for s in bent.strips()]
-    bent.bound(1, _walls((10, 0, 47, 17), (10, 23.5, 47, 40)))
-    assert [s.bounds for s in bent.strips()] == before
 
 
 def test_a_bent_lane_is_not_extended() -> None:
