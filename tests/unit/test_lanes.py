@@ -155,21 +155,6 @@ def test_a_straight_lane_goes_on_along_its_heading_up_to_the_walls() -> None:
     assert [d.bounds for d in lanes.dashes(6.0, 3.0)] == seen
 
 
-def test_a_lane_whose_heading_was_measured_a_few_degrees_off_goes_on_along_the_aisle() -> None:
-    """Seen over 13 m of an aisle, a noisy track's heading 5 degrees off the aisle's:
-    along that heading the lane would meet a shelf 20 m on; turned to the aisle's,
-    which its points fit as well, it covers the aisle end to end."""
-    lanes = Lanes()
-    slope = np.tan(np.radians(5.0))
-    for x in np.arange(40.0, 53.0, 1.0):
-        lanes.add(float(x), 20.2 + slope * (x - 46.0), 3.0, 3.0 * slope, 2.0)
-    lanes.bound(1, _walls((10, 0, 70, 17), (10, 23.5, 70, 40), (80, 10, 86, 30)))
-    (strip,) = lanes.strips()
-    x0, y0, x1, y1 = strip.bounds
-    assert x0 < 0.5 and 79.0 < x1 <= 80.0 + 1e-9, strip.bounds
-    assert 17.0 < y0 < y1 < 23.5
-
-
 def test_a_bent_lane_is_not_extended() -> None:
     """A cart seen going round a corner: its mean heading is no heading it drives."""
     lanes = Lanes()

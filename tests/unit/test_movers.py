@@ -19,7 +19,6 @@ from nrobotic.robots.movers import (
     Escape,
     MoverTracks,
     Sighting,
-    Track,
     escape,
     min_gap,
     nominal_gap,
@@ -230,34 +229,6 @@ def test_shared_track_is_kept_clear_of_before_this_robot_sees_it() -> None:
     finally:
         agent.stop()
 
-
-
-def test_an_object_not_sure_yet_in_a_lane_may_drive_along_it_either_way() -> None:
-    """Its velocity not known yet, an object is taken to come straight at the robot;
-    standing in a lane, it may also drive along the lane either way: a place beside
-    the lane, off the line to the robot, is then predicted to be reached."""
-    agent, _, clock = _agent_pair()
-    try:
-        clock.advance(1.0)
-        t = agent.sim_s()
-        agent.tracks.tracks.append(Track(1.0, np.array([20.0, 6.0, 0.0, 0.0]),
-                                         np.diag([0.05, 0.05, 4.0, 4.0]), t, t))
-        (plain,) = agent._mover_discs()
-        assert not plain.sure and plain.also == ()
-        for x in np.arange(14.0, 30.0, 1.0):
-            agent.lanes.add(float(x), 6.2, 3.0, 0.0, 1.0)
-        (disc,) = agent._mover_discs()
-        speed = float(np.hypot(disc.vx, disc.vy))
-        assert np.allclose(sorted(disc.also), [(-speed, 0.0), (speed, 0.0)])
-        beside = np.repeat(np.array([[27.0, 8.2]]), 40, axis=0)[None]
-        assert min_gap(beside, [plain], 0.5, 0.1)[0] > 1.0
-        assert min_gap(beside, [disc], 0.5, 0.1)[0] < 0.0
-        # out of the lane: straight at the robot only
-        agent.tracks.tracks[0].state[:2] = (20.0, 14.0)
-        (off,) = agent._mover_discs()
-        assert off.also == ()
-    finally:
-        agent.stop()
 
 def test_shared_track_on_this_robot_itself_is_ignored() -> None:
     """Another robot that took this robot for a moving object: not an object to flee."""

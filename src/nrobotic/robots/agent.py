@@ -1522,7 +1522,6 @@ class RobotAgent:
             vx, vy = float(trk.velocity[0]), float(trk.velocity[1])
             sure = False
             spread = 0.0
-            also: tuple[tuple[float, float], ...] = ()
             if trk.known or from_other:
                 speed = math.hypot(vx, vy)
                 fv, fcv = trk.face_velocity()
@@ -1556,26 +1555,11 @@ class RobotAgent:
                         continue
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
-                    also = self._along_lane(float(c[0]), float(c[1]), speed)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
                             trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
-                            self.opts.mover_extent, also))
+                            self.opts.mover_extent))
         return out
-
-    def _along_lane(self, x: float, y: float, speed: float) -> tuple[tuple[float, float], ...]:
-        """For an object whose motion is not sure yet, at ``(x, y)``: if that lies in a
-        lane, the velocities along the lane either way at ``speed`` (it may be driving
-        along it rather than at the robot; traced: a robot at a cross-aisle's mouth,
-        fleeing a forklift taken to come straight at it, fled into the main aisle
-        along which the forklift came); else none."""
-        if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
-            return ()
-        u = self.lanes_on_map().heading_at(x, y)
-        if u is None:
-            return ()
-        ux, uy = float(u[0]) * speed, float(u[1]) * speed
-        return ((ux, uy), (-ux, -uy))
 
     def cruise_speed(self) -> float:
         """The speed the robot drives at now (its top speed, capped by what its sonar

@@ -26,26 +26,20 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 from scipy.spatial import cKDTree
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from nrobotic.robots.estimate import linked_groups
 
 Array = npt.NDArray[np.float64]
 
-#: headings tried either way of a lane's measured one (up to ``turn_deg``), to go on
-#: along a corridor
-TURN_STEPS = 5
-
 
 class Lanes:
     """Remembered centres of moving objects (``spacing_m`` apart at least)."""
 
     def __init__(self, spacing_m: float = 1.0, link_m: float = 3.0,
-                 min_points: int = 4, max_points: int = 4000, side_m: float = 3.0,
-                 turn_deg: float = 10.0) -> None:
+                 min_points: int = 4, max_points: int = 4000, side_m: float = 3.0) -> None:
         self.spacing_m = spacing_m
-        self.turn_deg = turn_deg
         self.side_m = side_m
         self.link_m = link_m
         self.min_points = min_points
@@ -54,12 +48,10 @@ class Lanes:
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, object, float, float], list[Polygon]] | None = None
         self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
-        self._strips: tuple[tuple[int, object], list[Polygon], list[Array]] | None = None
+        self._strips: tuple[tuple[int, object], list[Polygon]] | None = None
         self._walls: BaseGeometry | None = None
         self._walls_key: object = None
         self._far = 0.0
-        # each lane's line, by its points, for the walls of now (:meth:`_fit`)
-        self._fits: dict[bytes, tuple[Array, Array, float, bool]] = {}
 
     def __len__(self) -> int:
         return len(self._pts)
@@ -86,7 +78,6 @@ class Lanes:
         if key == self._walls_key and (walls is None) == (self._walls is None):
             return
         self._walls, self._walls_key = walls, key
-        self._fits.clear()
         self._far = 0.0
         if walls is not None and not walls.is_empty:
             x0, y0, x1, y1 = walls.bounds
@@ -102,25 +93,20 @@ class Lanes:
         self._cache = (key, out)
         return out
 
-    def _lanes(self, period: float, dash_m: float,
-               headings: list[Array] | None = None) -> list[Polygon]:
+    def _lanes(self, period: float, dash_m: float) -> list[Polygon]:
         """Each lane's cells whose distance along it, modulo ``period``, is under
-        ``dash_m``, merged (and each polygon's lane heading appended to ``headings``)."""
+        ``dash_m``, merged."""
         out: list[Polygon] = []
         half = self.spacing_m * 0.6
         for idx in self._groups():
             lane = self._pts[idx]
-            u, base, hw, goes_on = self._fit(lane)
+            u = _heading(lane)
             along = (lane[:, :2] - lane[0, :2]) @ u
             keep = np.mod(along, period) < dash_m
             cells = [_strip(p[:2], u, half, p[3]) for p in lane[keep]]
-            if goes_on:
-                cells += self._beyond(u, base, hw, along, period, dash_m)
+            cells += self._beyond(lane, u, along, period, dash_m)
             if cells:
-                polys = _polygons(shapely.union_all(cells))
-                out.extend(polys)
-                if headings is not None:
-                    headings.extend(u for _ in polys)
+                out.extend(_polygons(shapely.union_all(cells)))
         return out
 
     def _groups(self) -> list[npt.NDArray[np.intp]]:
@@ -139,7 +125,7 @@ class Lanes:
                   if len(g) >= self.min_points]
         if self._walls is None or len(groups) < 2:
             return groups
-        lines = [self._fit(pts[g]) for g in groups]
+        lines = [self._goes_on(pts[g]) for g in groups]
         parent = list(range(len(groups)))
 
         def root(i: int) -> int:
@@ -159,71 +145,27 @@ class Lanes:
             merged.setdefault(root(i), []).append(g)
         return [np.sort(np.concatenate(gs)) for gs in merged.values()]
 
-    def _fit(self, lane: Array) -> tuple[Array, Array, float, bool]:
-        """The lane's line as :func:`_line` gives it, with ``straight`` true only for a
-        lane in a corridor (with walls, :meth:`bound`) and then the heading turned, by
-        up to ``turn_deg`` either way, to the one that goes on farthest between the
-        walls among those its points still fit as straight (the same test): a heading
-        measured over a few metres of a noisy track is a few degrees off (traced: 5
-        degrees over 13 m of a warehouse's main aisle, which ran that lane into a
-        shelf 30 m on, and a robot crossing the aisle's far end knew no lane there)."""
+    def _goes_on(self, lane: Array) -> tuple[Array, Array, float, bool]:
+        """:func:`_line`, with ``straight`` true only for a lane in a corridor too."""
         u, base, hw, straight = _line(lane)
-        if not straight or self._walls is None or self._far <= 0.0:
-            return u, base, hw, False
-        key = lane.tobytes()
-        if key in self._fits:
-            return self._fits[key]
-        if not self._in_corridor(base, u, (lane[:, :2] - base) @ u, hw):
-            fit = (u, base, hw, False)
-        else:
-            best = (self._run(base, u, hw, lane), u, base)
-            # coarse steps either way, then finer ones round the best of them
-            coarse = math.radians(self.turn_deg) / TURN_STEPS
-            for a in np.arange(-TURN_STEPS, TURN_STEPS + 1) * coarse:
-                best = self._turned(lane, u, hw, float(a), best)
-            at = math.atan2(float(best[1][1]), float(best[1][0])) - math.atan2(u[1], u[0])
-            at = (at + math.pi) % (2.0 * math.pi) - math.pi
-            for a in (at - coarse / 2, at + coarse / 2):
-                best = self._turned(lane, u, hw, float(a), best)
-            fit = (best[1], best[2], hw, True)
-        if len(self._fits) > 256:
-            self._fits.clear()
-        self._fits[key] = fit
-        return fit
+        along = (lane[:, :2] - base) @ u
+        return u, base, hw, straight and self._in_corridor(base, u, along, hw)
 
-    def _turned(self, lane: Array, u: Array, hw: float, a: float,
-                best: tuple[float, Array, Array]) -> tuple[float, Array, Array]:
-        """``best`` (run, heading, base), or the lane's line turned by ``a`` radians
-        from ``u`` if its points fit that as straight and it goes on farther."""
-        if abs(a) < 1e-12 or abs(a) > math.radians(self.turn_deg) + 1e-9:
-            return best
-        ca, sa = math.cos(a), math.sin(a)
-        ua = np.array([u[0] * ca - u[1] * sa, u[0] * sa + u[1] * ca])
-        na = np.array([-ua[1], ua[0]])
-        first = lane[0, :2]
-        across = (lane[:, :2] - first) @ na
-        off = float(np.median(across))
-        if float(np.percentile(np.abs(across - off), 90)) > hw / 2.0:
-            return best
-        ba = first + na * off
-        run = self._run(ba, ua, hw, lane)
-        if run > best[0] + 1e-6 and self._in_corridor(ba, ua, (lane[:, :2] - ba) @ ua, hw):
-            return (run, ua, ba)
-        return best
-
-    def _run(self, base: Array, u: Array, hw: float, lane: Array) -> float:
-        """How far a lane's line (``base + s * u``) goes on between the walls, metres:
-        the stretches of :meth:`_free` that hold its points."""
-        return sum(f1 - f0 for f0, f1 in self._free(base, u, (lane[:, :2] - base) @ u, hw))
-
-    def _free(self, base: Array, u: Array, along: Array, hw: float) -> list[tuple[float, float]]:
-        """The stretches of the line ``base + s * u`` (as ``(s0, s1)``) that hold a
-        seen point (at ``along``) and that a strip of 0.75 ``hw`` either side runs
-        along without meeting a wall."""
-        assert self._walls is not None
+    def _beyond(self, lane: Array, u: Array, along: Array, period: float,
+                dash_m: float) -> list[Polygon]:
+        """The cells of a straight lane where it was not seen, along its heading as far
+        as the walls leave room (:meth:`bound`), cut as the seen part is (``period``,
+        ``dash_m``): the stretches of its line that hold a seen point and that a strip
+        of its width runs along without meeting a wall."""
+        walls = self._walls
+        if walls is None or self._far <= 0.0:
+            return []
+        _, base, hw, straight = _line(lane)  # the lane's line: base + s * u
+        if not straight or not self._in_corridor(base, u, along, hw):
+            return []
         lo, hi = float(along.min()) - self._far, float(along.max()) + self._far
         strip = _strip(base + u * (0.5 * (lo + hi)), u, 0.5 * (hi - lo), 0.75 * hw)
-        hit = strip.intersection(self._walls)
+        hit = strip.intersection(walls)
         blocked = sorted(
             (float(a.min()), float(a.max()))
             for a in ((shapely.get_coordinates(g) - base) @ u for g in shapely.get_parts(hit))
@@ -237,16 +179,10 @@ class Lanes:
             at = max(at, b1)
         if hi > at:
             free.append((at, hi))
-        return [(f0, f1) for f0, f1 in free if ((along >= f0) & (along <= f1)).any()]
-
-    def _beyond(self, u: Array, base: Array, hw: float, along: Array, period: float,
-                dash_m: float) -> list[Polygon]:
-        """The cells of a straight lane in a corridor where it was not seen, along its
-        line (``base + s * u``, ``base`` level with its first point) as far as the
-        walls leave room (:meth:`bound`), cut as the seen part is (``period``,
-        ``dash_m``; ``along``: its points' distances along the line)."""
         cells: list[Polygon] = []
-        for f0, f1 in self._free(base, u, along, hw):
+        for f0, f1 in free:
+            if not ((along >= f0) & (along <= f1)).any():
+                continue  # beyond a wall from every point seen
             for s0, s1 in _cut(f0, f1, period, dash_m):
                 cells.append(_strip(base + u * (0.5 * (s0 + s1)), u, 0.5 * (s1 - s0), hw))
         return cells
@@ -268,23 +204,10 @@ class Lanes:
 
     def strips(self) -> list[Polygon]:
         """The lanes whole (no gaps): where the moving objects were seen driving."""
-        return self._whole()[0]
-
-    def _whole(self) -> tuple[list[Polygon], list[Array]]:
         key = (len(self._pts), self._walls_key)
         if self._strips is None or self._strips[0] != key:
-            headings: list[Array] = []
-            self._strips = (key, self._lanes(1.0, math.inf, headings), headings)
-        return self._strips[1], self._strips[2]
-
-    def heading_at(self, x: float, y: float) -> Array | None:
-        """The (undirected) heading of a lane whose strip holds the point, as a unit
-        vector, or None."""
-        p = Point(x, y)
-        for strip, u in zip(*self._whole(), strict=True):
-            if strip.covers(p):
-                return u
-        return None
+            self._strips = (key, self._lanes(1.0, math.inf))
+        return self._strips[1]
 
     def dash_array(self, dash_m: float, gap_m: float) -> npt.NDArray[np.object_]:
         """``dashes`` as an array, for shapely's vectorised predicates."""
