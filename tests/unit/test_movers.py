@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import shapely
@@ -19,6 +21,7 @@ from nrobotic.robots.movers import (
     Escape,
     MoverTracks,
     Sighting,
+    Track,
     escape,
     min_gap,
     nominal_gap,
@@ -192,10 +195,13 @@ def test_neighbouring_sonar_cones_give_one_sighting_centred_by_the_infrared() ->
     assert abs(near.y - 0.4) < 0.3 and 9.7 < near.x < 10.4
 
 
-def _agent_pair() -> tuple[RobotAgent, MemoryBus, ManualClock]:
-    """Robot "a" on an open floor, and a bus on which robot "b" can speak."""
+def _agent_pair(
+    obstacles: list[dict[str, Any]] | None = None,
+) -> tuple[RobotAgent, MemoryBus, ManualClock]:
+    """Robot "a" on an open floor (or with ``obstacles``), and a bus on which robot
+    "b" can speak."""
     scn = parse_scenario({
-        "name": "open", "bounds": [0, 0, 60, 20],
+        "name": "open", "bounds": [0, 0, 60, 20], "obstacles": obstacles or [],
         "robots": [{"id": "a", "start": [10, 10], "radius": 0.5, "max_speed": 3.0},
                    {"id": "b", "start": [50, 18], "radius": 0.5, "max_speed": 3.0}],
     })
@@ -228,6 +234,58 @@ def test_shared_track_is_kept_clear_of_before_this_robot_sees_it() -> None:
         assert agent._mover_discs() == []
     finally:
         agent.stop()
+
+
+def test_an_object_not_known_yet_in_a_lane_drives_along_it() -> None:
+    """Its velocity not known yet, an object is taken to come straight at the robot;
+    standing in a lane in a corridor, it drives along the lane instead: the way that
+    comes nearer when its range surely falls and the line of sight runs along the
+    lane, else either way. A place along the lane ahead of it, off the line to the
+    robot, is then predicted to be reached. In an open hall it may turn anywhere."""
+    # a corridor 4 m wide between a wall (y 14-16, x 14-50) and the floor's north edge
+    wall = {"id": "wall", "polygon": [[14, 14], [50, 14], [50, 16], [14, 16]]}
+    for obstacles, corridor in (([wall], True), ([], False)):
+        agent, _, clock = _agent_pair(obstacles)
+        try:
+            _check_lane_guess(agent, clock, corridor)
+        finally:
+            agent.stop()
+
+
+def _check_lane_guess(agent: RobotAgent, clock: ManualClock, corridor: bool) -> None:
+    clock.advance(1.0)
+    t = agent.sim_s()
+    # 8 m up and 8 m along from the robot at (10, 10), driving west at 3 m/s
+    trk = Track(1.0, np.array([18.0, 18.0, -3.0, 0.0]), np.diag([0.05, 0.05, 4.0, 4.0]),
+                t, t, hits=2, face_state=np.array([17.3, 17.3, -3.0, 0.0]),
+                face_cov=np.diag([0.05, 0.05, 0.04, 0.04]))
+    agent.tracks.tracks.append(trk)
+    speed = agent.opts.mover_speed
+    (plain,) = agent._mover_discs()
+    assert not plain.sure and plain.also == ()
+    assert (plain.vx, plain.vy) == pytest.approx((-speed / 2**0.5, -speed / 2**0.5))
+    for x in np.arange(8.0, 30.0, 1.0):
+        agent.lanes.add(float(x), 18.0, 3.0, 0.0, 1.0)
+    (disc,) = agent._mover_discs()
+    if not corridor:
+        assert disc == plain
+        return
+    assert (disc.vx, disc.vy) == pytest.approx((-speed, 0.0)) and disc.also == ()
+    ahead = np.repeat(np.array([[9.0, 18.0]]), 40, axis=0)[None]
+    assert min_gap(ahead, [plain], 0.5, 0.1)[0] > 1.0
+    assert min_gap(ahead, [disc], 0.5, 0.1)[0] < 0.0
+    # its range not surely falling: either way along the lane
+    trk.face_state[2] = -1.0
+    trk.face_cov[2:, 2:] = np.diag([4.0, 4.0])
+    (either,) = agent._mover_discs()
+    ways = sorted([(either.vx, either.vy), *either.also])
+    assert np.allclose(ways, [(-speed, 0.0), (speed, 0.0)])
+    # out of the lane: straight at the robot
+    trk.state[:2] = trk.face_state[:2] = (18.0, 13.0)
+    trk.face_state[2] = -3.0
+    trk.face_cov[2:, 2:] = np.diag([0.04, 0.04])
+    (off,) = agent._mover_discs()
+    assert off.also == () and off.vx < -2.0 and off.vy < -1.0
 
 
 def test_shared_track_on_this_robot_itself_is_ignored() -> None:

@@ -1487,7 +1487,8 @@ class RobotAgent:
         A moving object is seen only by the face it turns to the sensors, and how far
         it reaches behind that face is the least sure part of its fitted disc, so its
         radius gets ``mover_extent`` more; while its velocity is not known yet it
-        is taken to come straight at the robot at ``mover_speed`` at least. One that
+        is taken to come straight at the robot at ``mover_speed`` at least, or, standing
+        in a lane in a corridor, to drive along it (:meth:`_along_lane`). One that
         is known to stand still (under 0.5 m/s) is left to the blocking-object rule.
 
         Another robot's track of an object (``share_movers``) stands in for this
@@ -1522,6 +1523,7 @@ class RobotAgent:
             vx, vy = float(trk.velocity[0]), float(trk.velocity[1])
             sure = False
             spread = 0.0
+            also: tuple[tuple[float, float], ...] = ()
             if trk.known or from_other:
                 speed = math.hypot(vx, vy)
                 fv, fcv = trk.face_velocity()
@@ -1538,7 +1540,8 @@ class RobotAgent:
             else:
                 # not known yet: assume it comes straight at the robot, unless its motion
                 # along the line of sight (which the ranges pin down within a few sweeps,
-                # long before the motion across it) already says it does not approach
+                # long before the motion across it) already says it does not approach;
+                # standing in a lane in a corridor, it drives along it (_along_lane)
                 to_me = self.position - c
                 n = float(np.linalg.norm(to_me))
                 if n > 1e-9:
@@ -1555,11 +1558,40 @@ class RobotAgent:
                         continue
                     speed = max(self.opts.mover_speed, math.hypot(vx, vy))
                     vx, vy = float(u[0] * speed), float(u[1] * speed)
+                    ways = self._along_lane(c, u, toward - sigma >= 0.5, speed)
+                    if ways:
+                        (vx, vy), *rest = ways
+                        also = tuple(rest)
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
                             trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
-                            self.opts.mover_extent))
+                            self.opts.mover_extent, also))
         return out
+
+    def _along_lane(
+        self, c: Array, to_me: Array, approaches: bool, speed: float
+    ) -> list[tuple[float, float]]:
+        """The velocities at ``speed`` of an object whose motion is not known yet, at
+        ``c``, if that lies in a straight lane in a corridor (else none: in an open
+        hall it may turn anywhere): along the lane, the way that comes nearer when
+        ``approaches`` (its range falls, surely) and the line of sight ``to_me`` (a
+        unit vector) runs within 60 degrees of the lane, else either way. Where moving
+        objects were seen driving along an aisle, one seen there is taken to drive
+        along it, not straight at the robot: traced in a process run of
+        warehouse6, a robot in the main aisle, seeing the forklift 12 m off and taking
+        it to come straight at it, fled across the aisle into the forklift's way, when
+        its path into a cross-aisle just ahead kept clear."""
+        if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
+            return []
+        h = self.lanes_on_map().heading_at(float(c[0]), float(c[1]))
+        if h is None:
+            return []
+        along = float(h @ to_me)
+        if approaches and abs(along) >= 0.5:
+            w = h * (speed if along > 0 else -speed)
+            return [(float(w[0]), float(w[1]))]
+        return [(float(h[0] * speed), float(h[1] * speed)),
+                (float(-h[0] * speed), float(-h[1] * speed))]
 
     def cruise_speed(self) -> float:
         """The speed the robot drives at now (its top speed, capped by what its sonar

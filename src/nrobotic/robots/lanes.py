@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 from scipy.spatial import cKDTree
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from nrobotic.robots.estimate import linked_groups
@@ -48,7 +48,7 @@ class Lanes:
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, object, float, float], list[Polygon]] | None = None
         self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
-        self._strips: tuple[tuple[int, object], list[Polygon]] | None = None
+        self._strips: tuple[tuple[int, object], list[Polygon], list[Array | None]] | None = None
         self._walls: BaseGeometry | None = None
         self._walls_key: object = None
         self._far = 0.0
@@ -89,14 +89,15 @@ class Lanes:
         key = (len(self._pts), self._walls_key, dash_m, gap_m)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        out = self._lanes(dash_m + gap_m, dash_m)
+        out = [g for g, _ in self._lanes(dash_m + gap_m, dash_m)]
         self._cache = (key, out)
         return out
 
-    def _lanes(self, period: float, dash_m: float) -> list[Polygon]:
+    def _lanes(self, period: float, dash_m: float) -> list[tuple[Polygon, Array | None]]:
         """Each lane's cells whose distance along it, modulo ``period``, is under
-        ``dash_m``, merged."""
-        out: list[Polygon] = []
+        ``dash_m``, merged, each with the lane's (undirected) heading if it is a
+        straight lane in a corridor (:meth:`bound`), else None."""
+        out: list[tuple[Polygon, Array | None]] = []
         half = self.spacing_m * 0.6
         for idx in self._groups():
             lane = self._pts[idx]
@@ -106,7 +107,10 @@ class Lanes:
             cells = [_strip(p[:2], u, half, p[3]) for p in lane[keep]]
             cells += self._beyond(lane, u, along, period, dash_m)
             if cells:
-                out.extend(_polygons(shapely.union_all(cells)))
+                along_only = (self._walls is not None and self._far > 0.0
+                              and self._goes_on(lane)[3])
+                out.extend((g, u if along_only else None)
+                           for g in _polygons(shapely.union_all(cells)))
         return out
 
     def _groups(self) -> list[npt.NDArray[np.intp]]:
@@ -206,8 +210,21 @@ class Lanes:
         """The lanes whole (no gaps): where the moving objects were seen driving."""
         key = (len(self._pts), self._walls_key)
         if self._strips is None or self._strips[0] != key:
-            self._strips = (key, self._lanes(1.0, math.inf))
+            whole = self._lanes(1.0, math.inf)
+            self._strips = (key, [g for g, _ in whole], [u for _, u in whole])
         return self._strips[1]
+
+    def heading_at(self, x: float, y: float) -> Array | None:
+        """The (undirected) heading, as a unit vector, of a straight lane in a corridor
+        whose strip holds the point ``(x, y)`` (an object there can drive only along
+        it), or None."""
+        strips = self.strips()
+        assert self._strips is not None
+        p = Point(x, y)
+        for strip, u in zip(strips, self._strips[2], strict=True):
+            if u is not None and strip.covers(p):
+                return u.copy()
+        return None
 
     def dash_array(self, dash_m: float, gap_m: float) -> npt.NDArray[np.object_]:
         """``dashes`` as an array, for shapely's vectorised predicates."""

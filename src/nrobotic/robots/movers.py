@@ -248,6 +248,9 @@ class Disc:
     #: rest is its fitted size): :func:`escape` keeps clear of the whole radius if it
     #: can, and of the seen part before all else
     extent: float = 0.0
+    #: more velocities it may have, each tried as the fan's (an object whose motion is
+    #: not sure yet, in a lane, may drive along the lane either way)
+    also: tuple[tuple[float, float], ...] = ()
 
     def seen(self) -> Disc:
         """This disc without its ``extent``."""
@@ -343,16 +346,15 @@ def _velocity_fan(d: Disc) -> list[tuple[float, float]]:
     """The disc's velocity, and with a ``spread`` also the velocity moved
     ``FAN_SIGMAS`` standard deviations across its heading to either side (the
     speed kept): a sonar pins an object's motion along the line of sight long
-    before the motion across it."""
+    before the motion across it; then its ``also`` velocities."""
     speed = math.hypot(d.vx, d.vy)
-    if d.spread <= 0 or speed < 1e-6:
-        return [(d.vx, d.vy)]
-    ang = min(math.atan2(FAN_SIGMAS * d.spread, speed), math.pi / 3)
     out = [(d.vx, d.vy)]
-    for a in (ang, -ang):
-        ca, sa = math.cos(a), math.sin(a)
-        out.append((d.vx * ca - d.vy * sa, d.vx * sa + d.vy * ca))
-    return out
+    if d.spread > 0 and speed >= 1e-6:
+        ang = min(math.atan2(FAN_SIGMAS * d.spread, speed), math.pi / 3)
+        for a in (ang, -ang):
+            ca, sa = math.cos(a), math.sin(a)
+            out.append((d.vx * ca - d.vy * sa, d.vx * sa + d.vy * ca))
+    return out + list(d.also)
 
 
 #: points an escape's free space is checked at per step of its rollout
