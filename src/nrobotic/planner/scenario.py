@@ -134,7 +134,8 @@ _GEOS_REASONS = {
 
 def _geos_reason(poly: Polygon) -> tuple[str, str]:
     """GEOS's validity reason as (what, " at [x, y]")."""
-    reason = str(shapely.is_valid_reason(poly))
+    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates
+        reason = str(shapely.is_valid_reason(poly))
     m = re.fullmatch(r"(.*?)\s*\[([-+0-9.eE]+) ([-+0-9.eE]+)\]", reason)
     if m is None:
         return _GEOS_REASONS.get(reason, f"invalid polygon ({reason})"), ""

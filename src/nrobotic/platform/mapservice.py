@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 from shapely.geometry.base import BaseGeometry
@@ -73,7 +74,9 @@ class GlobalMap:
         if poly.convex_hull.area <= 0:
             raise ReportRejected("degenerate polygon (zero area)")
         if not poly.is_valid:
-            raise ReportRejected(f"invalid polygon ({shapely.is_valid_reason(poly)})")
+            with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates
+                reason = shapely.is_valid_reason(poly)
+            raise ReportRejected(f"invalid polygon ({reason})")
         area = box(*self.bounds)
         if poly.intersection(area).area <= 0:  # outside, or touching the edge from outside
             raise ReportRejected("polygon lies outside the map bounds")
