@@ -249,7 +249,7 @@ class Disc:
     #: can, and of the seen part before all else
     extent: float = 0.0
     #: more velocities it may have, each tried as the fan's (an object whose motion is
-    #: not sure yet, in a lane, may drive along the lane either way)
+    #: not known yet, in a corridor's lane, may drive along the lane either way)
     also: tuple[tuple[float, float], ...] = ()
 
     def seen(self) -> Disc:
