@@ -101,15 +101,14 @@ class Lanes:
         half = self.spacing_m * 0.6
         for idx in self._groups():
             lane = self._pts[idx]
-            u = _heading(lane)
+            u, base, hw, goes_on = self._goes_on(lane)
             along = (lane[:, :2] - lane[0, :2]) @ u
             keep = np.mod(along, period) < dash_m
             cells = [_strip(p[:2], u, half, p[3]) for p in lane[keep]]
-            cells += self._beyond(lane, u, along, period, dash_m)
+            if goes_on:
+                cells += self._beyond(u, base, hw, along, period, dash_m)
             if cells:
-                along_only = (self._walls is not None and self._far > 0.0
-                              and self._goes_on(lane)[3])
-                out.extend((g, u if along_only else None)
+                out.extend((g, u if goes_on else None)
                            for g in _polygons(shapely.union_all(cells)))
         return out
 
@@ -150,23 +149,24 @@ class Lanes:
         return [np.sort(np.concatenate(gs)) for gs in merged.values()]
 
     def _goes_on(self, lane: Array) -> tuple[Array, Array, float, bool]:
-        """:func:`_line`, with ``straight`` true only for a lane in a corridor too."""
+        """:func:`_line`, with ``straight`` true only for a lane in a corridor (with
+        walls, :meth:`bound`) too: one that goes on along its line."""
         u, base, hw, straight = _line(lane)
+        if not straight or self._walls is None or self._far <= 0.0:
+            return u, base, hw, False
         along = (lane[:, :2] - base) @ u
-        return u, base, hw, straight and self._in_corridor(base, u, along, hw)
+        return u, base, hw, self._in_corridor(base, u, along, hw)
 
-    def _beyond(self, lane: Array, u: Array, along: Array, period: float,
+    def _beyond(self, u: Array, base: Array, hw: float, along: Array, period: float,
                 dash_m: float) -> list[Polygon]:
-        """The cells of a straight lane where it was not seen, along its heading as far
-        as the walls leave room (:meth:`bound`), cut as the seen part is (``period``,
-        ``dash_m``): the stretches of its line that hold a seen point and that a strip
-        of its width runs along without meeting a wall."""
+        """The cells of a lane that goes on along its line (``base + s * u``, ``base``
+        level with its first point; :meth:`_goes_on`) where it was not seen, as far as
+        the walls leave room (:meth:`bound`), cut as the seen part is (``period``,
+        ``dash_m``; ``along``: its points' distances along the line): the stretches of
+        its line that hold a seen point and that a strip of its width runs along without
+        meeting a wall."""
         walls = self._walls
-        if walls is None or self._far <= 0.0:
-            return []
-        _, base, hw, straight = _line(lane)  # the lane's line: base + s * u
-        if not straight or not self._in_corridor(base, u, along, hw):
-            return []
+        assert walls is not None
         lo, hi = float(along.min()) - self._far, float(along.max()) + self._far
         strip = _strip(base + u * (0.5 * (lo + hi)), u, 0.5 * (hi - lo), 0.75 * hw)
         hit = strip.intersection(walls)
