@@ -288,6 +288,32 @@ def _check_lane_guess(agent: RobotAgent, clock: ManualClock, corridor: bool) -> 
     assert off.also == () and off.vx < -2.0 and off.vy < -1.0
 
 
+def test_a_known_object_crossing_the_line_of_sight_is_not_taken_to_stand() -> None:
+    """The face an object turns to a wide cone keeps to the cone's axis, so the face
+    of one crossing the line of sight seems to stand; a known track whose centre
+    surely moves is still fled from, one whose motion is not sure is left to the
+    blocking-object rule."""
+    agent, _, clock = _agent_pair()
+    try:
+        clock.advance(1.0)
+        t = agent.sim_s()
+        # 8 m east of the robot at (10, 10), crossing north at 3 m/s, its face still
+        trk = Track(1.0, np.array([18.0, 10.0, 0.0, 3.0]), np.diag([0.05, 0.05, 0.25, 0.25]),
+                    t, t, hits=8, face_state=np.array([17.2, 10.0, 0.1, 0.0]),
+                    face_cov=np.diag([0.05, 0.05, 0.04, 0.04]))
+        agent.tracks.tracks.append(trk)
+        assert trk.known
+        (disc,) = agent._mover_discs()
+        assert disc.sure and (disc.vx, disc.vy) == pytest.approx((0.0, 3.0))
+        # its centre's motion not sure (1.2 m/s, give or take 0.8): standing, by its face
+        trk.state[3] = 1.2
+        trk.cov[2:, 2:] = np.diag([0.64, 0.64])
+        assert trk.known
+        assert agent._mover_discs() == []
+    finally:
+        agent.stop()
+
+
 def test_shared_track_on_this_robot_itself_is_ignored() -> None:
     """Another robot that took this robot for a moving object: not an object to flee."""
     agent, bus, clock = _agent_pair()

@@ -1526,15 +1526,19 @@ class RobotAgent:
             also: tuple[tuple[float, float], ...] = ()
             if trk.known or from_other:
                 speed = math.hypot(vx, vy)
-                fv, fcv = trk.face_velocity()
-                if speed < 0.5 or (float(np.linalg.norm(fv)) < 0.5
-                                   and float(np.linalg.eigvalsh(fcv)[-1]) <= KNOWN_SIGMA**2):
-                    # standing still (its centre, or the face it turns to the sensors,
-                    # whose range is surer): the blocking-object rule deals with it
-                    continue
-                grow, grow_s = 0.15, 1e9
+                if speed < 0.5:
+                    continue  # standing still: the blocking-object rule deals with it
                 u = trk.velocity / speed
                 sure = speed - 2.0 * math.sqrt(max(float(u @ trk.cov[2:, 2:] @ u), 0.0)) >= 0.5
+                fv, fcv = trk.face_velocity()
+                if (not sure and float(np.linalg.norm(fv)) < 0.5
+                        and float(np.linalg.eigvalsh(fcv)[-1]) <= KNOWN_SIGMA**2):
+                    # standing still by the face it turns to the sensors, whose range is
+                    # surer than the centre, unless the centre surely moves all the same:
+                    # across the line of sight a wide cone's return keeps to its axis,
+                    # so the face of an object crossing it 8 m off seems to stand
+                    continue
+                grow, grow_s = 0.15, 1e9
                 across = np.array([-u[1], u[0]])
                 spread = math.sqrt(max(float(across @ trk.cov[2:, 2:] @ across), 0.0))
             else:
