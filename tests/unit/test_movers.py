@@ -314,6 +314,37 @@ def test_a_known_object_crossing_the_line_of_sight_is_not_taken_to_stand() -> No
         agent.stop()
 
 
+def test_a_known_object_in_a_corridors_lane_drives_along_it() -> None:
+    """A known track driving within 45 degrees of a lane in a corridor drives along
+    the lane at its speed, whatever its heading across it; in an open hall, or
+    heading more across the lane than along it, its own velocity stands."""
+    wall = {"id": "wall", "polygon": [[14, 14], [50, 14], [50, 16], [14, 16]]}
+    for obstacles, corridor in (([wall], True), ([], False)):
+        agent, _, clock = _agent_pair(obstacles)
+        try:
+            clock.advance(1.0)
+            t = agent.sim_s()
+            # in the lane along y = 18, driving east, its heading 17 degrees south of it
+            trk = Track(1.0, np.array([18.0, 18.0, 4.4, -1.36]),
+                        np.diag([0.05, 0.05, 0.35, 0.35]), t, t, hits=8)
+            agent.tracks.tracks.append(trk)
+            for x in np.arange(8.0, 30.0, 1.0):
+                agent.lanes.add(float(x), 18.0, 3.0, 0.0, 1.0)
+            (disc,) = agent._mover_discs()
+            speed = float(np.hypot(4.4, -1.36))
+            if corridor:
+                assert (disc.vx, disc.vy) == pytest.approx((speed, 0.0))
+                assert disc.spread == 0.0 and disc.sure
+            else:
+                assert (disc.vx, disc.vy) == pytest.approx((4.4, -1.36)) and disc.spread > 0
+            # heading more across than along the lane: its own velocity
+            trk.state[2:] = (1.0, -3.0)
+            (disc,) = agent._mover_discs()
+            assert (disc.vx, disc.vy) == pytest.approx((1.0, -3.0))
+        finally:
+            agent.stop()
+
+
 def test_shared_track_on_this_robot_itself_is_ignored() -> None:
     """Another robot that took this robot for a moving object: not an object to flee."""
     agent, bus, clock = _agent_pair()

@@ -1488,8 +1488,9 @@ class RobotAgent:
         it reaches behind that face is the least sure part of its fitted disc, so its
         radius gets ``mover_extent`` more; while its velocity is not known yet it
         is taken to come straight at the robot at ``mover_speed`` at least, or, standing
-        in a lane in a corridor, to drive along it (:meth:`_along_lane`). One that
-        is known to stand still (under 0.5 m/s) is left to the blocking-object rule.
+        in a lane in a corridor, to drive along it (:meth:`_along_lane`). A known one
+        driving within 45 degrees of such a lane drives along it. One that is known
+        to stand still (under 0.5 m/s) is left to the blocking-object rule.
 
         Another robot's track of an object (``share_movers``) stands in for this
         robot's own tracks of the same object (centres within their radii and 1.5 m)
@@ -1541,6 +1542,13 @@ class RobotAgent:
                 grow, grow_s = 0.15, 1e9
                 across = np.array([-u[1], u[0]])
                 spread = math.sqrt(max(float(across @ trk.cov[2:, 2:] @ across), 0.0))
+                h = self._corridor_lane(c)
+                if h is not None and abs(float(h @ u)) >= math.sqrt(0.5):
+                    # driving within 45 degrees of a lane in a corridor, where an object
+                    # can drive only along it: along the lane at its speed, whatever
+                    # the track's heading across it (its least sure part) says
+                    w = h * (speed if float(h @ u) > 0 else -speed)
+                    vx, vy, spread = float(w[0]), float(w[1]), 0.0
             else:
                 # not known yet: assume it comes straight at the robot, unless its motion
                 # along the line of sight (which the ranges pin down within a few sweeps,
@@ -1585,9 +1593,7 @@ class RobotAgent:
         warehouse6, a robot in the main aisle, seeing the forklift 12 m off and taking
         it to come straight at it, fled across the aisle into the forklift's way, when
         its path into a cross-aisle just ahead kept clear."""
-        if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
-            return []
-        h = self.lanes_on_map().heading_at(float(c[0]), float(c[1]))
+        h = self._corridor_lane(c)
         if h is None:
             return []
         along = float(h @ to_me)
@@ -1596,6 +1602,13 @@ class RobotAgent:
             return [(float(w[0]), float(w[1]))]
         return [(float(h[0] * speed), float(h[1] * speed)),
                 (float(-h[0] * speed), float(-h[1] * speed))]
+
+    def _corridor_lane(self, c: Array) -> Array | None:
+        """The heading of a straight lane in a corridor holding ``c`` (Lanes.heading_at),
+        or None."""
+        if self.opts.lane_dash_m <= 0 or len(self.lanes) == 0:
+            return None
+        return self.lanes_on_map().heading_at(float(c[0]), float(c[1]))
 
     def cruise_speed(self) -> float:
         """The speed the robot drives at now (its top speed, capped by what its sonar
