@@ -132,10 +132,16 @@ _GEOS_REASONS = {
 }
 
 
+def validity_reason(poly: Polygon) -> str:
+    """GEOS's reason why ``poly`` is invalid (or "Valid Geometry"), without numpy's
+    overflow warnings for huge coordinates."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return str(shapely.is_valid_reason(poly))
+
+
 def _geos_reason(poly: Polygon) -> tuple[str, str]:
     """GEOS's validity reason as (what, " at [x, y]")."""
-    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates
-        reason = str(shapely.is_valid_reason(poly))
+    reason = validity_reason(poly)
     m = re.fullmatch(r"(.*?)\s*\[([-+0-9.eE]+) ([-+0-9.eE]+)\]", reason)
     if m is None:
         return _GEOS_REASONS.get(reason, f"invalid polygon ({reason})"), ""

@@ -12,13 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 from shapely.geometry.base import BaseGeometry
 
 from nrobotic.messages import MapMsg, MapObstacle, ObstacleReport
-from nrobotic.planner.scenario import Scenario
+from nrobotic.planner.scenario import Scenario, validity_reason
 from nrobotic.planner.world import World
 
 #: Largest number of vertices accepted in one report.
@@ -74,9 +73,7 @@ class GlobalMap:
         if poly.convex_hull.area <= 0:
             raise ReportRejected("degenerate polygon (zero area)")
         if not poly.is_valid:
-            with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates
-                reason = shapely.is_valid_reason(poly)
-            raise ReportRejected(f"invalid polygon ({reason})")
+            raise ReportRejected(f"invalid polygon ({validity_reason(poly)})")
         area = box(*self.bounds)
         if poly.intersection(area).area <= 0:  # outside, or touching the edge from outside
             raise ReportRejected("polygon lies outside the map bounds")

@@ -1540,15 +1540,17 @@ class RobotAgent:
                     # so the face of an object crossing it 8 m off seems to stand
                     continue
                 grow, grow_s = 0.15, 1e9
-                across = np.array([-u[1], u[0]])
-                spread = math.sqrt(max(float(across @ trk.cov[2:, 2:] @ across), 0.0))
                 h = self._corridor_lane(c)
-                if h is not None and abs(float(h @ u)) >= math.sqrt(0.5):
+                along = 0.0 if h is None else float(h @ u)
+                if h is not None and abs(along) >= math.sqrt(0.5):
                     # driving within 45 degrees of a lane in a corridor, where an object
                     # can drive only along it: along the lane at its speed, whatever
                     # the track's heading across it (its least sure part) says
-                    w = h * (speed if float(h @ u) > 0 else -speed)
-                    vx, vy, spread = float(w[0]), float(w[1]), 0.0
+                    w = h * math.copysign(speed, along)
+                    vx, vy = float(w[0]), float(w[1])
+                else:
+                    across = np.array([-u[1], u[0]])
+                    spread = math.sqrt(max(float(across @ trk.cov[2:, 2:] @ across), 0.0))
             else:
                 # not known yet: assume it comes straight at the robot, unless its motion
                 # along the line of sight (which the ranges pin down within a few sweeps,
