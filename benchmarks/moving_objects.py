@@ -123,6 +123,9 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False,
                                        if robots_cpu else None),
             # how long robots' control loops stalled (simulated s between poses)
             "pose_gap_s": summary.get("runtime", {}).get("pose_gap_s"),
+            # how long replans took: from what caused them to the path, and computing
+            "replan_latency_s": summary.get("runtime", {}).get("replan_latency_s"),
+            "replan_compute_ms": summary.get("runtime", {}).get("replan_compute_ms"),
             "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()},
             "contacts": summary.get("contacts"),
             "run_dir": str(work) if keep is not None else None}
@@ -159,6 +162,12 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         p99 = sorted(g["p99"] for g in gaps)
         out["pose_gap_s_p99_median"] = p99[len(p99) // 2]
         out["pose_gap_s_max"] = max(g["max"] for g in gaps)
+        robot_min = sum(g.get("robot_s", 0.0) for g in gaps) / 60
+        for t in ("0.3", "0.5"):  # stalls of a control loop, per robot-minute
+            n = sum(g.get(f"over_{t}", 0) for g in gaps)
+            out[f"pose_gaps_over_{t}_s"] = n
+            if robot_min:
+                out[f"pose_gaps_over_{t}_s_per_robot_min"] = round(n / robot_min, 2)
     for key, digits in (("robot_cpu_percent_mean", 1), ("sim_cpu_percent_per_robot", 2)):
         cpu = [run[key] for run in runs if run.get(key) is not None]
         if cpu:

@@ -238,6 +238,13 @@ def _children(pid: int) -> set[int]:
     return out
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
 def _running(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -248,7 +255,8 @@ def _running(pid: int) -> bool:
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_launch_stopped_by_a_signal_stops_its_whole_fleet(tmp_path: Path, signum: int) -> None:
-    """``kill PID`` or Ctrl-C on a launch leaves no robot, coordinator or recorder behind."""
+    """``kill PID`` or Ctrl-C on a launch leaves no robot, planner process, coordinator or
+    recorder behind."""
     summary = tmp_path / "summary.json"
     p = subprocess.Popen(
         nrobotic("launch", str(SCENARIOS / "fig11_partial.json"), "--time-scale", "1",
@@ -264,6 +272,11 @@ def test_launch_stopped_by_a_signal_stops_its_whole_fleet(tmp_path: Path, signum
         recordings = lambda: list((tmp_path / "runs").glob("*/*.mcap"))  # noqa: E731
         wait_for(lambda: any(r.stat().st_size > 20_000 for r in recordings()), 60,
                  "the run's messages in the recording")
+        # the robot makes its plans in a planner process of its own: stopped too
+        (robot,) = [c for c in children if " robot --id " in _cmdline(c)]
+        planners = [c for c in _children(robot) if "nrobotic.robots.planproc" in _cmdline(c)]
+        assert len(planners) == 1, [_cmdline(c) for c in _children(robot)]
+        children |= set(planners)
         os.kill(p.pid, signum)  # the launcher alone, as `kill PID` does
         assert p.wait(timeout=60) == 1  # the missions did not end
         left = [c for c in children if _running(c)]

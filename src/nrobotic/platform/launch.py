@@ -122,19 +122,25 @@ class Fleet:
         return proc
 
     def sample_usage(self) -> None:
-        """Read every live process's CPU time and resident memory from /proc (Linux)."""
+        """Read every live process's CPU time and resident memory from /proc (Linux),
+        with those of its child processes (a robot's planner process)."""
         tick = os.sysconf("SC_CLK_TCK")
         now = time.monotonic()
         for p in self.procs:
-            try:
-                stat = Path(f"/proc/{p.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                cpu_s = (int(stat[11]) + int(stat[12])) / tick
-                rss_kb = next(
-                    int(line.split()[1])
-                    for line in Path(f"/proc/{p.popen.pid}/status").read_text().splitlines()
-                    if line.startswith("VmRSS:")
-                )
-            except (OSError, StopIteration, IndexError, ValueError):
+            cpu_s, rss_kb, seen = 0.0, 0, False
+            for pid in _with_children(p.popen.pid):
+                try:
+                    stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                    cpu_s += (int(stat[11]) + int(stat[12])) / tick
+                    rss_kb += next(
+                        int(line.split()[1])
+                        for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                        if line.startswith("VmRSS:")
+                    )
+                    seen = True
+                except (OSError, StopIteration, IndexError, ValueError):
+                    continue
+            if not seen:
                 continue
             if p.first is None:
                 p.first = (now, cpu_s)
@@ -176,6 +182,19 @@ class Fleet:
                     os.killpg(p.popen.pid, signal.SIGKILL)
                 p.popen.wait(timeout=5)
             p.log.close()
+
+
+def _with_children(pid: int) -> list[int]:
+    """``pid`` and its child processes, from /proc (children of any of its threads)."""
+    out = [pid]
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for task in tasks:
+        with contextlib.suppress(OSError, ValueError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
 
 
 class Monitor:
@@ -448,6 +467,16 @@ def _quantiles(values: list[float]) -> dict[str, float | int | None]:
             "p99": round(float(np.quantile(a, 0.99)), 3), "max": round(float(a.max()), 3)}
 
 
+#: pose gaps longer than these (simulated s) are counted: stalls of a control loop
+STALL_S = (0.3, 0.5)
+
+
+def _gap_figures(gaps: list[float]) -> dict[str, float | int | None]:
+    """Quantiles of the pose gaps, how many were stalls and the robots' time they span."""
+    return {**_quantiles(gaps), **{f"over_{t:g}": sum(g > t for g in gaps) for t in STALL_S},
+            "robot_s": round(sum(gaps), 1)}
+
+
 def pose_gaps_s(data: RunData) -> list[float]:
     """Simulated seconds between one robot's consecutive poses (by their stamps), for
     every robot: a control loop at 20 Hz publishes one every 0.05 s; a longer gap is a
@@ -467,7 +496,7 @@ def runtime_figures(monitor: Monitor, fleet: Fleet) -> dict[str, Any]:
     ]
     return {
         "pose_latency_ms": _quantiles(monitor.pose_latency_ms),
-        "pose_gap_s": _quantiles(pose_gaps_s(monitor.data)),
+        "pose_gap_s": _gap_figures(pose_gaps_s(monitor.data)),
         "replan_latency_s": _quantiles([(p.stamp_ns - (p.trigger_ns or 0)) / 1e9 for p in replans]),
         "replan_compute_ms": _quantiles([p.compute_ms for p in replans]),
         "processes": fleet.usage(),

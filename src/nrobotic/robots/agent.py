@@ -22,8 +22,8 @@ robot's own estimates.
 from __future__ import annotations
 
 import math
+import sys
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -37,7 +37,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
-from shapely.ops import nearest_points
 
 from nrobotic.bus import Bus, Handle
 from nrobotic.config import ManualClock, SimClock
@@ -58,7 +57,6 @@ from nrobotic.messages import (
     decode,
     encode,
 )
-from nrobotic.planner import make_planner
 from nrobotic.planner.polyline import cut, locate
 from nrobotic.planner.scenario import RobotSpec, Scenario
 from nrobotic.planner.world import World, path_length
@@ -84,6 +82,15 @@ from nrobotic.robots.movers import (
     return_covariances,
     toward,
 )
+from nrobotic.robots.planproc import (
+    PlannerProcess,
+    PlanRequest,
+    Solved,
+    WorkerGone,
+    free_start,
+    solve,
+    warm,
+)
 from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
 
 #: the messages robots send about themselves (each names its robot_id)
@@ -100,10 +107,15 @@ class AgentOptions(BaseModel):
     planner: str = "gsa"
     plan_time_limit_s: float = Field(default=2.0, gt=0, description="planner budget, wall s")
     background_plans: bool = Field(
-        default=True, description="make the plans of a mission on a planner thread while "
-        "the control loop goes on (the robot holds, or keeps its path for a tentative plan "
-        "round a moving object's way or along the lanes' gaps; with a manual clock they "
-        "are made inline all the same)",
+        default=True, description="make the plans of a mission while the control loop "
+        "goes on (the robot holds, or keeps its path for a tentative plan round a moving "
+        "object's way or along the lanes' gaps; with a manual clock they are made inline "
+        "all the same)",
+    )
+    plan_process: bool = Field(
+        default=True, description="make those plans in a process of their own, not on a "
+        "thread of the robot's process (a plan on a thread holds the GIL the control loop "
+        "waits for; see nrobotic.robots.planproc)",
     )
     reactive_plan_s: float = Field(
         default=0.25, gt=0,
@@ -215,10 +227,9 @@ class Other:
 class _InlineExecutor:
     """``ThreadPoolExecutor``'s ``submit`` and ``shutdown`` that run the call at once."""
 
-    def submit(
-        self, fn: Callable[[_PlanJob], _Found | None], job: _PlanJob
-    ) -> Future[_Found | None]:
-        done: Future[_Found | None] = Future()
+    def submit(self, fn: Callable[[_PlanJob], Solved | None], job: _PlanJob
+               ) -> Future[Solved | None]:
+        done: Future[Solved | None] = Future()
         done.set_result(fn(job))
         return done
 
@@ -232,10 +243,6 @@ LATE_TICK_PERIODS = 1.5
 #: why a plan crosses the lanes through their gaps (see ``_keep_to_lane_crossings``)
 LANE_PLAN_REASON = "the path runs along a moving object's lane"
 
-#: a plan found: its path, the world it is free in, the planner's name, planning ms
-_Found = tuple[Array, World, str, float]
-
-
 @dataclass
 class _PlanJob:
     """A plan to make, with everything it needs taken when it was asked for."""
@@ -244,17 +251,14 @@ class _PlanJob:
     trigger_ns: int
     tentative: bool
     on_the_move: bool
-    attempts: list[tuple[float, list[BaseGeometry]]]
-    map_msg: MapMsg
-    sensed: list[Polygon]
-    start: Array
-    goal: Array
-    budget: float
+    request: PlanRequest
     mission_id: str
     plan_no: int
     #: a path longer than this is not adopted (a tentative plan's detour limit), metres
     max_length: float = math.inf
-    future: Future[_Found | None] | None = None
+    future: Future[Solved | None] | None = None
+    #: times the plan was sent again because the planner process ended before answering
+    resent: int = 0
     #: what to do when a plan that is not tentative finds no path
     on_fail: Callable[[], None] | None = None
 
@@ -315,13 +319,14 @@ class RobotAgent:
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
-        # the plans of a mission (replan, plan_later): a thread of their own, but with
-        # a manual clock (simulated time stands still while the planner runs) made at
-        # once, and adopted at once or at the next tick all the same
-        self._planner_pool: ThreadPoolExecutor | _InlineExecutor = (
-            ThreadPoolExecutor(1, thread_name_prefix=f"planner-{self.id}")
-            if self.opts.background_plans and not isinstance(self.clock, ManualClock)
-            else _InlineExecutor()
+        # the plans of a mission (replan, plan_later): a process of their own (or a
+        # thread), but with a manual clock (simulated time stands still while the
+        # planner runs) made at once, and adopted at once or at the next tick all the same
+        self._planner_pool: PlannerProcess | ThreadPoolExecutor | _InlineExecutor = (
+            _InlineExecutor()
+            if not self.opts.background_plans or isinstance(self.clock, ManualClock)
+            else PlannerProcess(f"planner-{self.id}") if self.opts.plan_process
+            else ThreadPoolExecutor(1, thread_name_prefix=f"planner-{self.id}")
         )
         self._job: _PlanJob | None = None
         # another robot's path ahead per horizon, with the pose and path it was made of
@@ -400,6 +405,9 @@ class RobotAgent:
             self.bus.token(k.alive(self.id)),
             self.bus.watch_alive(k.all_alive, self._on_alive),
         ]
+        if isinstance(self._planner_pool, PlannerProcess):
+            # the planner process starts, and loads its code, before the first plan
+            self._planner_pool.submit(warm, self.opts.planner)
         for payload in self.bus.query(k.map, b"", timeout_s=1.0):
             self._on_map(k.map, payload)
         self.event("started", "robot process up")
@@ -642,8 +650,7 @@ class RobotAgent:
         if job is None:
             return False
         job.max_length = max_length
-        job.future = self._planner_pool.submit(self._solve, job)
-        self._job = job
+        self._send(job)
         self._collect_plan()
         return True
 
@@ -663,10 +670,17 @@ class RobotAgent:
 
     def _submit(self, job: _PlanJob) -> bool:
         before = self.plan_no
-        job.future = self._planner_pool.submit(self._solve, job)
-        self._job = job
+        self._send(job)
         self._collect_plan()
         return self.plan_no != before
+
+    def _send(self, job: _PlanJob) -> None:
+        pool = self._planner_pool
+        job.future = (
+            pool.submit(solve, job.request) if isinstance(pool, PlannerProcess)
+            else pool.submit(self._solve, job)
+        )
+        self._job = job
 
     @property
     def planning(self) -> bool:
@@ -684,7 +698,16 @@ class RobotAgent:
         if job is None or job.future is None or not job.future.done():
             return
         self._job = None
-        found = job.future.result()
+        try:
+            found = job.future.result()
+        except WorkerGone as e:
+            if job.resent >= 2:
+                raise
+            # the planner process ended (killed, out of memory): a new one makes it
+            print(f"robot {self.id}: {e}; sending the plan again", file=sys.stderr, flush=True)
+            job.resent += 1
+            self._send(job)
+            return
         current = (
             self.mission is not None and self.mission.id == job.mission_id
             and self.plan_no == job.plan_no and not (job.tentative and self.aside)
@@ -694,7 +717,7 @@ class RobotAgent:
             # since a tentative plan began (a plan not tentative ends a step aside)
             return
         if found is not None:
-            here = self._from_here(found)
+            here = self._from_here(job, found)
             if here is None and not job.tentative:
                 # found, but the robot moved meanwhile (out of a moving object's way)
                 # and cannot go straight back to it: plan again from where it is
@@ -708,11 +731,11 @@ class RobotAgent:
         if not self._finish_plan(job, found) and job.on_fail is not None:
             job.on_fail()
 
-    def _from_here(self, found: _Found) -> _Found | None:
+    def _from_here(self, job: _PlanJob, found: Solved) -> Solved | None:
         """A path found from where the robot was when planning began, from where it is
         now: on from the point of its first stretch nearest the robot, if the straight
         way there is free (else None)."""
-        pts, world, planner, ms = found
+        pts, attempt, planner, ms = found
         p = self.position
         if float(np.linalg.norm(pts[0] - p)) <= 1e-9:
             return found
@@ -724,9 +747,9 @@ class RobotAgent:
         if len(rest) > 1 and math.hypot(rest[0][0] - p[0], rest[0][1] - p[1]) <= 1e-9:
             rest = rest[1:]  # the robot is on the path
         out = np.vstack([p, np.asarray(rest, dtype=float)])
-        if not world.segments_valid(out[:1], out[1:2])[0]:
+        if not job.request.world(attempt).segments_valid(out[:1], out[1:2])[0]:
             return None
-        return out, world, planner, ms
+        return out, attempt, planner, ms
 
     def _plan_job(
         self, reason: str, trigger_ns: int | None, keep_out: list[BaseGeometry] | None,
@@ -763,39 +786,26 @@ class RobotAgent:
         budget = self.opts.plan_time_limit_s
         if on_the_move or tentative:
             budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
+        request = PlanRequest(
+            attempts=tuple((r, tuple(extra)) for r, extra in attempts),
+            map_msg=self.map_msg, sensed=tuple(self.sensed), start=self.position, goal=goal,
+            budget_s=budget, planner=self.opts.planner, seed=self.opts.seed + self.plan_no,
+            start_slack=self.start_slack,
+        )
         return _PlanJob(
             reason=reason,
             trigger_ns=trigger_ns if trigger_ns is not None else self.clock.now_ns(),
-            tentative=tentative, on_the_move=on_the_move or tentative, attempts=attempts,
-            map_msg=self.map_msg,
-            sensed=list(self.sensed), start=self.position, goal=goal, budget=budget,
+            tentative=tentative, on_the_move=on_the_move or tentative, request=request,
             mission_id=self.mission.id, plan_no=self.plan_no,
         )
 
-    def _solve(self, job: _PlanJob) -> _Found | None:
-        """The plan of ``job``: its path (from its start), the world it is free in, the
-        planner's name and the planning time (ms); None if no attempt finds one."""
-        t0 = time.perf_counter()
-        goal = job.goal
-        for radius, robots in job.attempts:
-            world = world_from_map(job.map_msg, radius, [*job.sensed, *robots])
-            start = self._free_start(world, job.start)
-            if start is None or not world.points_free(goal[None])[0]:
-                continue
-            planner = make_planner(
-                self.opts.planner, seed=self.opts.seed + job.plan_no, time_limit_s=job.budget,
-            )
-            res = planner.plan(
-                world, (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
-            )
-            if res.success:
-                pts = np.asarray(res.path, dtype=float)
-                if np.linalg.norm(pts[0] - job.start) > 1e-9:
-                    pts = np.vstack([job.start, pts])
-                return pts, world, res.planner, (time.perf_counter() - t0) * 1e3
-        return None
+    def _solve(self, job: _PlanJob) -> Solved | None:
+        """The plan of ``job`` made here (inline, or on a planner thread): its path (from
+        its start), the attempt that found it, the planner's name and the planning time
+        (ms); None if no attempt finds one."""
+        return solve(job.request)
 
-    def _finish_plan(self, job: _PlanJob, found: _Found | None) -> bool:
+    def _finish_plan(self, job: _PlanJob, found: Solved | None) -> bool:
         if found is None or path_length(found[0]) > job.max_length:
             return False
         pts, _world, planner, ms = found
@@ -804,7 +814,9 @@ class RobotAgent:
         self._trigger_ns = job.trigger_ns
         self._adopt(pts, planner, ms, job.reason)
         if job.reason == LANE_PLAN_REASON:
-            self._lane_plan_spots.append((job.mission_id, job.start.copy(), self.plan_no))
+            self._lane_plan_spots.append(
+                (job.mission_id, job.request.start.copy(), self.plan_no)
+            )
         return True
 
     def _begin_plan(self, reason: str) -> None:
@@ -814,20 +826,13 @@ class RobotAgent:
             self.replans += 1
             self.event("replanning", reason)
 
+    @property
+    def start_slack(self) -> float:
+        """How far a plan may move its start out of an inflated margin to a free point."""
+        return 3 * max(self.radius, 0.5) + self.opts.clearance
+
     def _free_start(self, world: World, p: Array) -> Array | None:
-        if world.points_free(p[None])[0]:
-            return p
-        # stopped a little inside the inflated margin: start from the nearest free point,
-        # a little inside the free space (its nearest point can lie on a sliver between
-        # two inflated objects, a line with no room for the robot)
-        free = world.free.buffer(-0.05)
-        if free.is_empty:
-            return None
-        near = nearest_points(free, Point(p))[0]
-        q = np.array([near.x, near.y])
-        if np.linalg.norm(q - p) > 3 * max(self.radius, 0.5) + self.opts.clearance:
-            return None
-        return q if world.points_free(q[None])[0] else None
+        return free_start(world, p, self.start_slack)
 
     def _adopt(self, pts: Array, planner: str, compute_ms: float, reason: str) -> None:
         assert self.mission is not None

@@ -1,0 +1,137 @@
+"""The robot's planner process: calls made in a worker process, in order, and what
+happens when the worker dies, is shut down, or its robot's process ends."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from concurrent.futures import CancelledError
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from nrobotic.planner.scenario import load_scenario
+from nrobotic.platform.mapservice import GlobalMap
+from nrobotic.robots.planproc import PlannerProcess, PlanRequest, WorkerGone, solve
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "src" / "nrobotic" / "data" / "scenarios"
+
+
+def _gone(pid: int, within_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        # a child not yet waited for is a zombie: gone for our purpose
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return True
+        except OSError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _request(**change: object) -> PlanRequest:
+    scenario = load_scenario(SCENARIOS / "fig11_partial.json")
+    spec = scenario.fleet()[0]
+    fields: dict[str, object] = {
+        "attempts": ((spec.radius + 0.3, ()), (spec.radius, ())),
+        "map_msg": GlobalMap.from_scenario(scenario).message(0),
+        "sensed": (), "start": np.array(spec.start, dtype=float),
+        "goal": np.array(scenario.mission_list()[0].goal, dtype=float), "budget_s": 1.0,
+        "planner": "gsa", "seed": 1, "start_slack": 2.0,
+    }
+    return PlanRequest(**{**fields, **change})  # type: ignore[arg-type]
+
+
+def test_calls_run_in_a_worker_process_of_the_callers_process_group_in_order() -> None:
+    pool = PlannerProcess("test")
+    try:
+        first = pool.submit(time.sleep, 0.3)
+        second = pool.submit(os.getpgid, 0)
+        worker = pool.pid
+        assert worker is not None and worker != os.getpid()
+        assert not second.done()  # it waits for the first
+        assert second.result(timeout=30) == os.getpgid(0)  # so a group kill reaches it
+        assert first.done() and first.result() is None
+        assert pool.pid == worker  # one worker for every call
+        with pytest.raises(RuntimeError, match="the planner failed: ValueError"):
+            pool.submit(math.sqrt, -1.0).result(timeout=10)
+        assert pool.submit(math.sqrt, 4.0).result(timeout=10) == 2.0  # and it goes on
+    finally:
+        pool.shutdown()
+
+
+def test_a_plan_made_in_the_worker_is_the_plan_the_request_asks_for() -> None:
+    pool = PlannerProcess("test")
+    try:
+        req = _request()
+        found = pool.submit(solve, req).result(timeout=60)
+        assert found is not None
+        pts, attempt, planner, ms = found
+        assert planner == "gsa" and attempt == 0 and ms > 0
+        assert np.allclose(pts[0], req.start) and np.allclose(pts[-1], req.goal)
+        assert req.world(attempt).segments_valid(pts[:-1], pts[1:]).all()
+        # a goal walled in: no attempt finds a path, and the worker says so
+        walled = _request(sensed=(box(*(req.goal - 3), *(req.goal + 3)).exterior.buffer(0.5),))
+        assert pool.submit(solve, walled).result(timeout=60) is None
+    finally:
+        pool.shutdown()
+
+
+def test_a_worker_that_dies_fails_its_call_and_a_new_one_takes_the_next() -> None:
+    pool = PlannerProcess("test")
+    try:
+        held = pool.submit(time.sleep, 30.0)
+        worker = pool.pid
+        assert worker is not None
+        os.kill(worker, signal.SIGKILL)
+        with pytest.raises(WorkerGone, match="ended"):
+            held.result(timeout=10)
+        assert pool.submit(math.sqrt, 9.0).result(timeout=30) == 3.0
+        assert pool.pid not in (None, worker)
+    finally:
+        pool.shutdown()
+
+
+def test_shutdown_stops_the_worker_at_once_and_cancels_what_it_had() -> None:
+    pool = PlannerProcess("test")
+    held = pool.submit(time.sleep, 30.0)
+    queued = pool.submit(math.sqrt, 1.0)
+    worker = pool.pid
+    assert worker is not None
+    t0 = time.monotonic()
+    pool.shutdown()
+    assert time.monotonic() - t0 < 5.0
+    assert _gone(worker)
+    for fut in (held, queued):
+        with pytest.raises(CancelledError):
+            fut.result(timeout=1)
+    with pytest.raises(RuntimeError, match="shut down"):
+        pool.submit(math.sqrt, 1.0)
+
+
+def test_a_robot_process_killed_outright_leaves_no_worker_behind() -> None:
+    code = textwrap.dedent("""
+        import math, os, time
+        from nrobotic.robots.planproc import PlannerProcess
+        pool = PlannerProcess("test")
+        pool.submit(math.sqrt, 1.0).result(timeout=30)
+        print(pool.pid, flush=True)
+        pool.submit(time.sleep, 0.2)
+        os._exit(0)  # no shutdown: the worker's stdin closes with this process
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert _gone(int(out.stdout.split()[0]))
