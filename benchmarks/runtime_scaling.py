@@ -13,7 +13,8 @@ inside, so robots sense them, stop, report and replan. Measured per run:
   time (wall-clock ms);
 * pose latency: from a robot's pose stamp to its arrival in another process through the
   router, wall-clock ms;
-* CPU (percent of one core) and peak resident memory of each robot process.
+* CPU (percent of one core) and peak resident memory of each robot process, its
+  planner process included (the sum of the two).
 
 Writes ``benchmarks/results/runtime_scaling.json``.
 """

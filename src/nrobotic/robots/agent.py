@@ -395,6 +395,14 @@ class RobotAgent:
 
     def start(self) -> None:
         k = self.keys
+        if isinstance(self._planner_pool, PlannerProcess):
+            # the planner process up, its code loaded, before the robot says it is (its
+            # first plan waited for that: 6 s in launches of warehouse6 on two cores)
+            try:
+                self._planner_pool.submit(warm, self.opts.planner).result(timeout=60.0)
+            except (TimeoutError, RuntimeError) as e:
+                print(f"robot {self.id}: the planner process is not ready ({e}); its "
+                      "plans wait for it", file=sys.stderr, flush=True)
         self.handles += [
             self.bus.subscribe(k.map, self._on_map),
             self.bus.subscribe(k.all_poses, self._on_pose),
@@ -405,9 +413,6 @@ class RobotAgent:
             self.bus.token(k.alive(self.id)),
             self.bus.watch_alive(k.all_alive, self._on_alive),
         ]
-        if isinstance(self._planner_pool, PlannerProcess):
-            # the planner process starts, and loads its code, before the first plan
-            self._planner_pool.submit(warm, self.opts.planner)
         for payload in self.bus.query(k.map, b"", timeout_s=1.0):
             self._on_map(k.map, payload)
         self.event("started", "robot process up")
