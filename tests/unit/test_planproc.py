@@ -135,3 +135,34 @@ def test_a_robot_process_killed_outright_leaves_no_worker_behind() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True)
     assert _gone(int(out.stdout.split()[0]))
+
+
+def test_a_robot_on_the_wall_clock_has_its_planner_process_up_once_it_has_started() -> None:
+    """The robot starts its planner process and waits for it before it declares itself
+    alive (its first plan would wait for the worker to load its code); stopping the
+    robot stops the worker."""
+    from nrobotic.bus import MemoryBus
+    from nrobotic.config import SimClock
+    from nrobotic.keys import Keys
+    from nrobotic.robots.agent import RobotAgent
+
+    scenario = load_scenario(SCENARIOS / "fig10_unknown.json")
+    bus, keys = MemoryBus(), Keys()
+    agent = RobotAgent(bus, scenario, scenario.fleet()[0], keys, SimClock())
+    pool = agent._planner_pool
+    assert isinstance(pool, PlannerProcess) and pool.pid is None  # not before start()
+    answered: list[bool] = []  # when the robot said it was alive: the worker had answered
+
+    def on_alive(key: str, up: bool) -> None:
+        w = pool._worker
+        answered.append(up and w is not None and not w.pending)
+
+    bus.watch_alive(keys.all_alive, on_alive)
+    try:
+        agent.start()
+        worker = pool.pid
+        assert worker is not None and answered == [True]
+        assert pool.submit(math.sqrt, 4.0).result(timeout=5) == 2.0
+    finally:
+        agent.stop()
+    assert _gone(worker)
