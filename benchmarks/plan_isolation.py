@@ -35,6 +35,10 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from moving_objects import _scenario_path  # noqa: E402
+
 MODES = ("alone", "thread", "process")
 
 
@@ -144,11 +148,7 @@ def main() -> int:
     args = ap.parse_args()
     if args.block_steps < 1:
         ap.error(f"--block-steps: {args.block_steps} is not a positive number of steps")
-    from nrobotic.cli import _bundled_dir
-
-    path = Path(args.scenario)
-    if not path.exists():
-        path = Path(str(_bundled_dir().joinpath(f"{args.scenario}.json")))
+    path = _scenario_path(args.scenario)
     if args.one_core:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     all_ticks: dict[str, list[float]] = {m: [] for m in MODES}

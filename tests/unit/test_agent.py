@@ -254,6 +254,7 @@ def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
     from shapely.geometry import box
 
     from nrobotic.planner.world import World
+    from nrobotic.robots.planproc import free_start
 
     sim = _lone_robot("sliver", (30, 20), (10, 10))
     try:
@@ -263,7 +264,7 @@ def test_start_inside_a_margin_beside_a_sliver_of_free_space_is_found() -> None:
         boxes = [box(8.0, 9.2, 9.9, 10.8), box(9.9 + 2 * r + 1e-7, 9.2, 13.0, 10.8)]
         world = World((0.0, 0.0, 30.0, 20.0), boxes, r)
         assert not world.points_free(agent.position[None])[0]
-        start = agent._free_start(world, agent.position)
+        start = free_start(world, agent.position, agent.start_slack)
         assert start is not None and world.points_free(start[None])[0]
         assert min(b.distance(Point(*start)) for b in boxes) >= r
     finally:

@@ -87,7 +87,6 @@ from nrobotic.robots.planproc import (
     PlanRequest,
     Solved,
     WorkerGone,
-    free_start,
     solve,
     warm,
 )
@@ -631,9 +630,9 @@ class RobotAgent:
         its budget is ``reactive_plan_s`` of simulated time (at ``--time-scale K``, a
         K-th of that in wall time); the planner then returns the best path it has (its
         roadmap seeds are valid). Made at once, in the calling thread; the control loop
-        makes its plans on the planner thread while it goes on: :meth:`replan` (the
-        robot holds meanwhile) and :meth:`plan_later` (a tentative plan, with
-        ``keep_out`` or ``lanes_only``: the robot keeps its path meanwhile).
+        has its plans made by its planner (a process of its own) while it goes on:
+        :meth:`replan` (the robot holds meanwhile) and :meth:`plan_later` (a tentative
+        plan, with ``keep_out`` or ``lanes_only``: the robot keeps its path meanwhile).
         """
         job = self._plan_job(reason, trigger_ns, keep_out, on_the_move, lanes_only)
         return job is not None and self._finish_plan(job, self._solve(job))
@@ -643,12 +642,11 @@ class RobotAgent:
         lanes_only: bool = False, max_length: float = math.inf,
     ) -> bool:
         """Start a tentative plan (:meth:`plan` with ``keep_out`` or ``lanes_only``: the
-        robot keeps its path unless one is found, no longer than ``max_length``) on the
-        planner thread. The control
-        loop goes on meanwhile and adopts the path at the first tick after it is found
-        (:meth:`_collect_plan`); made inline (a manual clock), it is adopted at once,
-        as :meth:`plan` would. False if a plan is running already or none could be
-        started."""
+        robot keeps its path unless one is found, no longer than ``max_length``) by the
+        planner. The control loop goes on meanwhile and adopts the path at the first
+        tick after it is found (:meth:`_collect_plan`); made inline (a manual clock), it
+        is adopted at once, as :meth:`plan` would. False if a plan is running already or
+        none could be started."""
         if self._job is not None:
             return False
         job = self._plan_job(reason, None, keep_out, True, lanes_only)
@@ -663,7 +661,7 @@ class RobotAgent:
         self, reason: str, on_fail: Callable[[], None], trigger_ns: int | None = None,
         on_the_move: bool = False,
     ) -> bool:
-        """:meth:`plan` on the planner thread, the control loop going on meanwhile: the
+        """:meth:`plan` made by the planner, the control loop going on meanwhile: the
         robot holds (brakes, and still gets out of a moving object's way) until the path
         is adopted, at the first tick after it is found; ``on_fail`` runs at that tick
         if none is. A tentative plan running is given up. True when the path was
@@ -689,16 +687,16 @@ class RobotAgent:
 
     @property
     def planning(self) -> bool:
-        """A plan runs on the planner thread."""
+        """The planner is making a plan."""
         return self._job is not None
 
     @property
     def holding_for_plan(self) -> bool:
-        """A plan that is not tentative runs on the planner thread: the robot holds."""
+        """The planner is making a plan that is not tentative: the robot holds."""
         return self._job is not None and not self._job.tentative
 
     def _collect_plan(self) -> None:
-        """Adopt (or give up) the planner thread's plan once it is done."""
+        """Adopt (or give up) the planner's plan once it is done."""
         job = self._job
         if job is None or job.future is None or not job.future.done():
             return
@@ -760,7 +758,7 @@ class RobotAgent:
         self, reason: str, trigger_ns: int | None, keep_out: list[BaseGeometry] | None,
         on_the_move: bool, lanes_only: bool, begin: bool = True,
     ) -> _PlanJob | None:
-        """What a plan needs, taken now (the planner thread reads nothing else); one not
+        """What a plan needs, taken now (the planner reads nothing else); one not
         tentative begins (``_begin_plan``) unless ``begin`` is False (a plan made again)."""
         assert self.mission is not None
         lanes = self.lane_keep_out()
@@ -813,7 +811,7 @@ class RobotAgent:
     def _finish_plan(self, job: _PlanJob, found: Solved | None) -> bool:
         if found is None or path_length(found[0]) > job.max_length:
             return False
-        pts, _world, planner, ms = found
+        pts, _attempt, planner, ms = found
         if job.tentative:
             self._begin_plan(job.reason)
         self._trigger_ns = job.trigger_ns
@@ -835,9 +833,6 @@ class RobotAgent:
     def start_slack(self) -> float:
         """How far a plan may move its start out of an inflated margin to a free point."""
         return 3 * max(self.radius, 0.5) + self.opts.clearance
-
-    def _free_start(self, world: World, p: Array) -> Array | None:
-        return free_start(world, p, self.start_slack)
 
     def _adopt(self, pts: Array, planner: str, compute_ms: float, reason: str) -> None:
         assert self.mission is not None
