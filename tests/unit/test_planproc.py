@@ -10,13 +10,16 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from concurrent.futures import CancelledError
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from shapely.geometry import box
 
+from nrobotic.messages import Event, Mission, decode
 from nrobotic.planner.scenario import load_scenario
 from nrobotic.platform.mapservice import GlobalMap
 from nrobotic.robots.planproc import PlannerProcess, PlanRequest, WorkerGone, solve
@@ -166,3 +169,103 @@ def test_a_robot_on_the_wall_clock_has_its_planner_process_up_once_it_has_starte
     finally:
         agent.stop()
     assert _gone(worker)
+
+
+def _robot_with_a_mission(
+    planner: str = "gsa", plan_process: bool = True,
+) -> tuple[Any, list[Event]]:
+    """A robot on the wall clock (its plans in its planner process, or on a thread)
+    given its mission, its control loop not running (the test calls its steps); and
+    its events."""
+    from nrobotic.bus import MemoryBus
+    from nrobotic.config import SimClock
+    from nrobotic.keys import Keys
+    from nrobotic.robots.agent import AgentOptions, RobotAgent
+
+    scenario = load_scenario(SCENARIOS / "fig10_unknown.json")
+    bus, keys = MemoryBus(), Keys()
+    spec = scenario.fleet()[0]
+    agent = RobotAgent(bus, scenario, spec, keys, SimClock(),
+                       AgentOptions(planner=planner, plan_process=plan_process))
+    assert isinstance(agent._planner_pool, PlannerProcess) == plan_process
+    events: list[Event] = []
+    bus.subscribe(keys.events(spec.id), lambda k, p: events.append(decode(Event, p)))
+    goal = scenario.mission_list()[0].goal
+    agent.inbox_missions.append(
+        Mission(stamp_ns=0, id="m1", robot=spec.id, goal=goal, state="assigned")
+    )
+    return agent, events
+
+
+def _collect_until(agent: Any, done: Callable[[], bool], kill: bool = False,
+                   within_s: float = 60.0) -> list[int]:
+    """Collect the robot's plan until ``done``; with ``kill``, kill each planner
+    process as soon as it is up. The killed processes' ids."""
+    killed: list[int] = []
+    deadline = time.monotonic() + within_s
+    while not done():
+        assert time.monotonic() < deadline, "the robot's plan did not end in time"
+        pid = getattr(agent._planner_pool, "pid", None)
+        if kill and pid is not None and pid not in killed:
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+        agent._collect_plan()
+        time.sleep(0.01)
+    return killed
+
+
+def test_a_plan_whose_planner_process_died_is_made_again_by_a_new_one(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    agent, events = _robot_with_a_mission()
+    pool = agent._planner_pool
+    try:
+        # the worker busy with something else, so that the robot's plan waits behind it
+        busy = pool.submit(time.sleep, 30.0)
+        agent._take_missions()
+        assert agent.holding_for_plan and agent.path is None
+        first = pool.pid
+        assert first is not None
+        os.kill(first, signal.SIGKILL)
+        with pytest.raises(WorkerGone):
+            busy.result(timeout=10)
+        _collect_until(agent, lambda: agent.path is not None)
+        assert pool.pid not in (None, first)  # made by a new planner process
+        assert agent.plan_no == 1 and agent.mission is not None
+        assert np.allclose(agent.path[0], agent.position)
+        assert [e.kind for e in events] == ["planned"]
+        assert "sending the plan again" in capfd.readouterr().err
+    finally:
+        agent.stop()
+
+
+def test_a_robot_whose_planner_process_keeps_dying_fails_its_mission_saying_why() -> None:
+    agent, events = _robot_with_a_mission()
+    try:
+        agent._take_missions()
+        killed = _collect_until(agent, lambda: agent.mission is None, kill=True)
+        assert len(killed) == 3  # the plan sent, and sent again twice
+        assert agent.state == "failed" and agent.path is None
+        (failed,) = [e for e in events if e.kind == "failed"]
+        assert failed.mission_id == "m1"
+        assert "planner process ended" in failed.reason and "3 times" in failed.reason
+    finally:
+        agent.stop()
+    assert all(_gone(pid) for pid in killed)
+
+
+@pytest.mark.parametrize("plan_process", [True, False], ids=["process", "thread"])
+def test_a_robot_whose_planner_raises_fails_its_mission_saying_why(
+    plan_process: bool,
+) -> None:
+    agent, events = _robot_with_a_mission("no-such-planner", plan_process)
+    try:
+        agent._take_missions()
+        _collect_until(agent, lambda: agent.mission is None)
+        (failed,) = [e for e in events if e.kind == "failed"]
+        assert failed.reason.startswith("the planner failed: UnknownPlanner")
+        assert "no-such-planner" in failed.reason and agent.state == "failed"
+        if plan_process:
+            assert agent._planner_pool.pid is not None  # the worker lives on
+    finally:
+        agent.stop()

@@ -26,7 +26,7 @@ import sys
 import threading
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -241,6 +241,9 @@ LATE_TICK_PERIODS = 1.5
 
 #: why a plan crosses the lanes through their gaps (see ``_keep_to_lane_crossings``)
 LANE_PLAN_REASON = "the path runs along a moving object's lane"
+
+#: times a plan is sent again when the planner process ends before answering it
+PLAN_RESENDS = 2
 
 @dataclass
 class _PlanJob:
@@ -701,20 +704,34 @@ class RobotAgent:
         if job is None or job.future is None or not job.future.done():
             return
         self._job = None
+        error: str | None = None
         try:
             found = job.future.result()
         except WorkerGone as e:
-            if job.resent >= 2:
-                raise
-            # the planner process ended (killed, out of memory): a new one makes it
-            print(f"robot {self.id}: {e}; sending the plan again", file=sys.stderr, flush=True)
-            job.resent += 1
-            self._send(job)
+            if job.resent < PLAN_RESENDS:
+                # the planner process ended (killed, out of memory): a new one makes it
+                print(f"robot {self.id}: {e}; sending the plan again", file=sys.stderr,
+                      flush=True)
+                job.resent += 1
+                self._send(job)
+                return
+            error = f"{e}, {job.resent + 1} times for this plan"
+        except CancelledError:  # the robot is stopping
             return
+        except Exception as e:  # the planner raised (in its process: a RuntimeError)
+            error = str(e) if str(e).startswith("the planner failed") else (
+                f"the planner failed: {type(e).__name__}: {e}")
         current = (
             self.mission is not None and self.mission.id == job.mission_id
             and self.plan_no == job.plan_no and not (job.tentative and self.aside)
         )
+        if error is not None:
+            print(f"robot {self.id}: {error}", file=sys.stderr, flush=True)
+            if current and not job.tentative:
+                # the robot holds for this plan: it stops there and says why (a
+                # tentative one is only dropped: the robot keeps its path)
+                self._fail(error)
+            return
         if not current:
             # the mission ended, a path was adopted meanwhile, or the robot stepped aside
             # since a tentative plan began (a plan not tentative ends a step aside)
