@@ -15,7 +15,10 @@ For each scenario (a bundled name or a JSON file):
   robot over Zenoh on loopback, ``--time-scale``), one at a time; not recorded unless
   ``--record`` (a plain ``nrobotic launch`` records, with a recorder process on the
   same cores); ``--keep-runs DIR`` keeps each run's folder (its recording, logs, plot)
-  to trace a contact.
+  to trace a contact;
+* ``--from-runs DIR...`` no runs, but the totals of launches made already (``nrobotic
+  launch SCENARIO --runs-dir DIR``, by hand or in a loop), read from their run folders'
+  summaries.
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -113,10 +116,17 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False,
             progress=False))
         if summary.get("interrupted"):  # stopped by a signal: so is the benchmark
             raise SystemExit("the launch was interrupted: benchmark stopped")
+    return _process_run(summary, k, round(time.perf_counter() - t0, 1),
+                        str(work) if keep is not None else None)
+
+
+def _process_run(summary: dict[str, Any], k: int, wall_s: float | None,
+                 run_dir: str | None) -> dict[str, Any]:
+    """One process run's entry, from its launch summary."""
     procs = summary.get("runtime", {}).get("processes", {})
     robots_cpu = [p["cpu_percent"] for n, p in procs.items()
                   if n.startswith("robot-") and p.get("cpu_percent") is not None]
-    return {"run": k, "wall_s": round(time.perf_counter() - t0, 1),
+    return {"run": k, "wall_s": wall_s,
             "robots": _robots(summary),
             # the machine's load: CPU per process, percent of one core over the run
             "robot_cpu_percent_mean": (round(sum(robots_cpu) / len(robots_cpu), 1)
@@ -128,7 +138,20 @@ def as_processes(path: Path, scale: float, k: int, record: bool = False,
             "replan_compute_ms": summary.get("runtime", {}).get("replan_compute_ms"),
             "cpu_percent": {n: p.get("cpu_percent") for n, p in procs.items()},
             "contacts": summary.get("contacts"),
-            "run_dir": str(work) if keep is not None else None}
+            "run_dir": run_dir}
+
+
+def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
+    """Process runs made already (``nrobotic launch ... --runs-dir DIR``), from the
+    summaries in their run folders under ``dirs`` (a folder with a ``summary.json``
+    and a ``coordinator.log``), in the order of their paths."""
+    folders = sorted({f.parent for d in dirs for f in d.rglob("summary.json")
+                      if (f.parent / "coordinator.log").exists()})
+    runs = []
+    for k, folder in enumerate(folders, 1):
+        summary = json.loads((folder / "summary.json").read_text())
+        runs.append(_process_run(summary, k, None, str(folder)))
+    return runs
 
 
 def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -186,7 +209,8 @@ def _line(label: str, run: dict[str, Any]) -> str:
         from nrobotic.platform.rundata import contact_lines
 
         where = [c.removeprefix("contact: ") for c in contact_lines(run["contacts"])]
-    return f"{label}: {'; '.join([text, *failed, *where])} ({run['wall_s']} s)"
+    wall = "" if run["wall_s"] is None else f" ({run['wall_s']} s)"
+    return f"{label}: {'; '.join([text, *failed, *where])}{wall}"
 
 
 def _agent_options(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, Any]:
@@ -233,6 +257,9 @@ def main() -> int:
     ap.add_argument("--keep-runs", type=Path, default=None, metavar="DIR",
                     help="keep each process run's folder (logs, recording with --record, "
                     "plot, summary) under DIR, for tracing a contact")
+    ap.add_argument("--from-runs", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="no runs: the totals of launches made already, from the run "
+                    "folders under each DIR (`nrobotic launch SCENARIO --runs-dir DIR`)")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "moving_objects.json")
     args = ap.parse_args()
     options = _agent_options(ap, args.agent_option)
@@ -241,6 +268,8 @@ def main() -> int:
         "machine": {"python": platform.python_version(), "machine": platform.machine()},
         "scenarios": {},
     }
+    if args.from_runs is not None:
+        return _write_from_runs(args.from_runs, args.out, results)
     for name in args.scenario:
         path = _scenario_path(name)
         entry: dict[str, Any] = {"in_process": [], "processes": []}
@@ -263,6 +292,32 @@ def main() -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {args.out}")
+    return 0
+
+
+def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> int:
+    missing = [str(d) for d in dirs if not d.is_dir()]
+    if missing:
+        raise SystemExit(f"--from-runs: no such folder: {', '.join(missing)}")
+    runs = from_runs(dirs)
+    if not runs:
+        raise SystemExit(f"--from-runs: no run folder (summary.json, coordinator.log) "
+                         f"under {', '.join(map(str, dirs))}")
+    by_scenario: dict[str, list[dict[str, Any]]] = {}
+    for run in runs:
+        stem = json.loads((Path(run["run_dir"]) / "summary.json").read_text())["scenario"]
+        by_scenario.setdefault(str(stem), []).append(run)
+    for name, entries in by_scenario.items():
+        for run in entries:
+            print(_line(f"{name} {run['run_dir']}", run), flush=True)
+        tot = totals(entries)
+        print(name, "processes", tot, flush=True)
+        results["scenarios"][name] = {"in_process": [], "processes": entries,
+                                      "totals_in_process": totals([]),
+                                      "totals_processes": tot}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
     return 0
 
 
