@@ -18,7 +18,9 @@ For each scenario (a bundled name or a JSON file):
   to trace a contact;
 * ``--from-runs DIR...`` no runs, but the totals of launches made already (``nrobotic
   launch SCENARIO --runs-dir DIR``, by hand or in a loop), read from their run folders'
-  summaries.
+  summaries; with their recordings, also what the plans after each mission's first
+  added to the robots' ways, by the kind of their reason (``plan_extra_m_by_reason``:
+  where the distance over the first plan's went).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -34,8 +36,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import platform
+import re
 import sys
 import tempfile
 import time
@@ -141,6 +145,53 @@ def _process_run(summary: dict[str, Any], k: int, wall_s: float | None,
             "run_dir": run_dir}
 
 
+def _reason_kind(reason: str) -> str:
+    """A plan's reason without the robot, obstacle and figures it names."""
+    reason = re.sub(r"\b(robot|obstacle) \S+", r"\1 X", reason)
+    return re.sub(r"\d+(\.\d+)?", "N", reason)
+
+
+def plan_extras(recording: Path) -> tuple[dict[str, list[float]], dict[str, float]]:
+    """How much each plan after a mission's first added to the way left (the new path's
+    length less that of the plan it replaced, from where the new one starts), metres,
+    listed by the kind of its reason; and each robot's first plan's length (of its
+    mission's, if it had one). A robot's distance is its first plan's length, plus
+    these, plus what it drove off its paths (out of moving objects' ways, braking)."""
+    from shapely.geometry import LineString, Point
+
+    from nrobotic.platform.reader import decode_run, read_recording
+
+    run = decode_run(read_recording(recording))
+    out: dict[str, list[float]] = {}
+    first: dict[str, float] = {}
+    for rid, plans in run.data.plans.items():
+        if not plans or len({p.mission_id for p in plans}) != 1:
+            continue  # one mission per robot: else the split is not the robot's distance
+        first[rid] = plans[0].length
+        for a, b in itertools.pairwise(plans):
+            line, start = LineString(a.points), Point(b.points[0])
+            left = line.length - line.project(start) + line.distance(start)
+            out.setdefault(_reason_kind(b.reason), []).append(round(b.length - left, 2))
+    return out, first
+
+
+def _extras_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per kind of reason: plans, the metres they added in all (and their share of all
+    added), p90 and most added by one."""
+    by: dict[str, list[float]] = {}
+    for run in runs:
+        for kind, extras in (run.get("plan_extra_m") or {}).items():
+            by.setdefault(kind, []).extend(extras)
+    total = sum(sum(v) for v in by.values())
+    out: dict[str, Any] = {}
+    for kind, v in sorted(by.items(), key=lambda kv: -sum(kv[1])):
+        v = sorted(v)
+        out[kind] = {"plans": len(v), "added_m": round(sum(v), 1),
+                     "share": round(sum(v) / total, 3) if total else None,
+                     "p90_m": v[int(0.9 * (len(v) - 1))], "max_m": v[-1]}
+    return out
+
+
 def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
     """Process runs made already (``nrobotic launch ... --runs-dir DIR``), from the
     summaries in their run folders under ``dirs`` (a folder with a ``summary.json``
@@ -150,7 +201,27 @@ def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
     runs = []
     for k, folder in enumerate(folders, 1):
         summary = json.loads((folder / "summary.json").read_text())
-        runs.append(_process_run(summary, k, None, str(folder)))
+        run = _process_run(summary, k, None, str(folder))
+        recordings = sorted(folder.glob("*.mcap"))
+        if recordings:
+            extras, first = plan_extras(recordings[0])
+            run["plan_extra_m"] = extras
+            # the robots' distances: the optimum, the first plans over it, what the
+            # plans after added, and what was driven off the paths
+            rr = [r for r in summary["robots"] if r["id"] in first and r.get("distance")
+                  and r.get("optimum")]
+            added = sum(sum(v) for v in extras.values()) if len(rr) == len(first) else None
+            if added is not None and rr:
+                optimum = sum(float(r["optimum"]) for r in rr)
+                firsts = sum(first[r["id"]] for r in rr)
+                distance = sum(float(r["distance"]) for r in rr)
+                run["distance_split_m"] = {
+                    "optimum": round(optimum, 1),
+                    "first_plans_over_optimum": round(firsts - optimum, 1),
+                    "added_by_plans_after": round(added, 1),
+                    "off_the_paths": round(distance - firsts - added, 1),
+                }
+        runs.append(run)
     return runs
 
 
@@ -311,6 +382,13 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
         for run in entries:
             print(_line(f"{name} {run['run_dir']}", run), flush=True)
         tot = totals(entries)
+        if any(run.get("plan_extra_m") for run in entries):
+            tot["plan_extra_m_by_reason"] = _extras_totals(entries)
+        splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
+        if splits:
+            tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)
+                                       for k in splits[0]}
+            tot["distance_split_m"]["runs"] = len(splits)
         print(name, "processes", tot, flush=True)
         results["scenarios"][name] = {"in_process": [], "processes": entries,
                                       "totals_in_process": totals([]),

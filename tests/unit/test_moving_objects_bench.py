@@ -2,12 +2,31 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
+
+from shapely.geometry import LineString
+
+from nrobotic.bus import MemoryBus
+from nrobotic.config import ManualClock
+from nrobotic.keys import Keys
+from nrobotic.messages import PathMsg, encode
+from nrobotic.planner.scenario import parse_scenario
+from nrobotic.platform.recorder import Recorder, RecordingWriter, run_metadata
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "moving_objects.py"
+
+
+def _bench() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("moving_objects", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def _robot(rid: str, moving: float, duration: float) -> dict[str, object]:
@@ -62,3 +81,36 @@ def test_from_runs_says_which_folder_has_no_runs(tmp_path: Path) -> None:
         )
         assert proc.returncode != 0 and why in proc.stderr
         assert not (tmp_path / "t.json").exists()
+
+
+def test_plan_extras_are_what_each_plan_added_to_the_way_left(tmp_path: Path) -> None:
+    keys, clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
+    scenario = parse_scenario({"name": "x", "bounds": [0, 0, 20, 20], "obstacles": [],
+                               "start": [0, 0], "goal": [10, 0]})
+    bus = MemoryBus()
+    path = tmp_path / "run.mcap"
+    writer = RecordingWriter(path, run_metadata("t", "nrobotic/**", clock, scenario))
+    rec = Recorder(bus, writer, clock)  # type: ignore[arg-type]
+    rec.start()
+    plans = [  # (robot, mission, points, reason)
+        ("r1", "m1", [(0, 0), (10, 0)], "initial"),
+        # from 4 m along the first: 6 m were left, this one is 3 + 6 + 3
+        ("r1", "m1", [(4, 0), (4, 3), (10, 3), (10, 0)], "waited 6 s for robot r2"),
+        # 1 m off the second's, 5 m along it: 7 m + 1 m left, this one 5 + 4 + 1
+        ("r1", "m1", [(6, 4), (11, 4), (11, 0), (10, 0)], "obstacle D7 crosses your path"),
+        ("r2", "m2", [(0, 5), (8, 5)], "initial"),
+        ("r2", "m2", [(2, 5), (8, 5)], "waited 12.5 s for robot r1"),
+    ]
+    for no, (rid, mission, pts, reason) in enumerate(plans):
+        length = LineString(pts).length
+        bus.put(keys.path(rid), encode(PathMsg(
+            stamp_ns=clock.now_ns(), robot_id=rid, points=pts, planner="gsa",
+            length=length, plan_no=no, mission_id=mission, reason=reason)))
+        clock.advance(0.1)
+        rec.pump()
+    rec.stop()
+    writer.close()
+    extras, first = _bench().plan_extras(path)
+    assert first == {"r1": 10.0, "r2": 8.0}
+    assert extras == {"waited N s for robot X": [6.0, 0.0],
+                      "obstacle X crosses your path": [2.0]}
