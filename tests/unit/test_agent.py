@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
@@ -174,6 +175,55 @@ def test_robot_holds_before_a_way_it_cannot_plan_round() -> None:
         # it went on only behind the object (which it never came near)
         assert agent.state == "arrived" and passed is not None and passed > 40.0
         assert worst > 1.0
+    finally:
+        sim.close()
+
+
+def test_a_robot_held_for_takes_a_plan_round_it_no_longer_than_the_wait_is_worth() -> None:
+    """After the waiting limit, a plan round the robot held for (a wall's two gaps,
+    the other robot in the near one) is taken only if it is no longer than the path
+    ahead plus the driving the wait could have done; the robot holds on meanwhile.
+    A robot with no mission, which will not move, is planned round at once."""
+    scn = parse_scenario({
+        "name": "two-gaps", "bounds": [0, 0, 40, 40],
+        "obstacles": [{"polygon": [[19.5, 3], [20.5, 3], [20.5, 37], [19.5, 37]]}],
+        "robots": [{"id": "a", "start": [5, 1.5], "radius": 0.5, "max_speed": 4.0},
+                   {"id": "b", "start": [30, 30], "radius": 0.5, "max_speed": 4.0}],
+        "missions": [{"robot": "a", "goal": [35, 1.5]}],
+    })
+    sim = Sim(scn)
+    try:
+        a = next(x for x in sim.agents if x.id == "a")
+        sim.step()
+        assert a.path is not None
+        path, rest = a.path.copy(), path_length(a.path)
+        assert rest < 32.0  # through the near gap
+        # b in the near gap, on a mission of its own: it will move on
+        pose = a.others["b"].pose.model_copy(update={
+            "x": 20.0, "y": 1.5, "vx": 0.0, "vy": 0.0, "state": "yielding",
+            "mission_id": "m-b"})
+        a.others["b"].pose = pose
+        t = a.sim_s()
+        held: list[float] = []
+        for waited, taken in ((6.0, False), (30.0, True)):
+            a._held_from = t - waited
+            limit = a.wait_detour_limit("b", t)
+            assert limit == pytest.approx(rest + 4.0 * waited, abs=0.01)
+            before = a.plan_no
+            a.replan("waited 6 s for robot b", lambda: held.append(a.sim_s()),
+                     max_length=limit)
+            if taken:  # by the far gap, over 40 m longer
+                assert a.plan_no == before + 1 and held == [t]
+                assert path_length(a.path) > rest + 40.0
+            else:  # the same: it holds on, and says why
+                assert a.plan_no == before and held == [t]
+                assert np.array_equal(a.path, path)
+                assert a.too_long is not None and a.too_long > limit
+        a.others["b"].pose = pose.model_copy(update={"state": "idle", "mission_id": None})
+        assert a.wait_detour_limit("b", t) == math.inf
+        a.others["b"].pose = pose
+        a.opts = a.opts.model_copy(update={"wait_detour": 0.0})
+        assert a.wait_detour_limit("b", t) == math.inf
     finally:
         sim.close()
 

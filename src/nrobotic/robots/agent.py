@@ -154,6 +154,14 @@ class AgentOptions(BaseModel):
         description="a moving object's way: where its motion takes it in this time, kept "
         "out of when planning (0: off), s",
     )
+    wait_detour: float = Field(
+        default=1.0, ge=0,
+        description="after the waiting limit, a plan round the robot waited for is taken "
+        "only if it is no longer than the path ahead plus this share of the driving (at "
+        "top speed) the robot could have done in all the time it has held so far; else it "
+        "holds on and tries again after another waiting limit (0: any plan is taken; a "
+        "robot with no mission, which will not move, is planned round at once)",
+    )
     way_detour_s: float = Field(
         default=12.0, ge=0,
         description="a plan round a moving object's way is taken only if it is at most this "
@@ -662,16 +670,18 @@ class RobotAgent:
 
     def replan(
         self, reason: str, on_fail: Callable[[], None], trigger_ns: int | None = None,
-        on_the_move: bool = False,
+        on_the_move: bool = False, max_length: float = math.inf,
     ) -> bool:
         """:meth:`plan` made by the planner, the control loop going on meanwhile: the
         robot holds (brakes, and still gets out of a moving object's way) until the path
         is adopted, at the first tick after it is found; ``on_fail`` runs at that tick
-        if none is. A tentative plan running is given up. True when the path was
-        adopted at once (made inline: a manual clock)."""
+        if none is (or only one longer than ``max_length``). A tentative plan running
+        is given up. True when the path was adopted at once (made inline: a manual
+        clock)."""
         job = self._plan_job(reason, trigger_ns, None, on_the_move, False)
         assert job is not None
         job.on_fail = on_fail
+        job.max_length = max_length
         return self._submit(job)
 
     def _submit(self, job: _PlanJob) -> bool:
@@ -744,7 +754,7 @@ class RobotAgent:
                 again = self._plan_job(job.reason, job.trigger_ns, None, job.on_the_move,
                                        False, begin=False)
                 assert again is not None
-                again.on_fail = job.on_fail
+                again.on_fail, again.max_length = job.on_fail, job.max_length
                 self._submit(again)
                 return
             found = here
@@ -826,7 +836,11 @@ class RobotAgent:
         return solve(job.request)
 
     def _finish_plan(self, job: _PlanJob, found: Solved | None) -> bool:
-        if found is None or path_length(found[0]) > job.max_length:
+        self.too_long = None
+        if found is None:
+            return False
+        if path_length(found[0]) > job.max_length:
+            self.too_long = path_length(found[0])
             return False
         pts, _attempt, planner, ms = found
         if job.tentative:
@@ -872,6 +886,7 @@ class RobotAgent:
         self.blocked_since = None
         self.still_since = None
         self.hold_since = None
+        self._held_from = None
         self.event("planned", reason, plan_no=self.plan_no, length=path_length(pts))
 
     # -- missions --------------------------------------------------------------------
@@ -901,6 +916,7 @@ class RobotAgent:
         self.state = state
         self.aside = False
         self._stopped_plan = None
+        self._held_from = None
         self._job = None  # a plan running is given up
         self.follower.stop()
 
@@ -1317,21 +1333,59 @@ class RobotAgent:
                 rid, _physical = conflict
                 if self.hold_since is None:
                     self.hold_since = t
+                    if self._held_from is None:
+                        self._held_from = t
                     self.state = "yielding"
                     self.event("yielding", f"holding for robot {rid}", robot=rid)
                 elif t - self.hold_since > self.opts.wait_limit_s and self.robot.speed < 0.05:
                     self.hold_since = None
 
+                    limit = self.wait_detour_limit(rid, t)
+
                     def hold_on() -> None:  # nothing better: keep holding
                         self.hold_since = self.sim_s()
                         self.state = "yielding"
+                        if self.too_long is not None:
+                            self.event(
+                                "yielding", f"holding on for robot {rid}: the plan round it "
+                                f"is {self.too_long:.0f} m long, waiting so far is worth "
+                                f"{limit:.0f} m", robot=rid)
 
-                    self.replan(f"waited {self.opts.wait_limit_s:g} s for robot {rid}", hold_on)
+                    self.replan(f"waited {self.opts.wait_limit_s:g} s for robot {rid}", hold_on,
+                                max_length=limit)
                 return self.brake()
             if self.hold_since is not None:
                 self.hold_since = None
+                self._held_from = None
                 self.state = "moving"
         return self._capped(self.follower.command(self.robot, dt), stop_at)
+
+    #: the length of the last plan found but not taken for its length (metres), if so
+    too_long: float | None = None
+    #: when the robot began holding for other robots (kept over the plans it tried
+    #: meanwhile; None once it goes on)
+    _held_from: float | None = None
+
+    def wait_detour_limit(self, rid: str, t: float) -> float:
+        """The longest plan the robot takes round robot ``rid`` it has held for, at time
+        ``t``: the path ahead plus ``wait_detour`` of the driving at top speed it could
+        have done since it began holding; no limit if ``rid`` has no mission (it will
+        not move) or the rule is off. A detour costing no more than the wait so far is
+        taken, a longer one waited for: a robot in the way mostly moves on (traced,
+        warehouse6: r4 and r3 held for each other head-on in the west aisle; after the
+        waiting limit r3's plan past r4 was short, r4's round r3 109 m longer, and both
+        took theirs)."""
+        other = self.others.get(rid)
+        if (
+            self.opts.wait_detour <= 0 or other is None or other.pose.mission_id is None
+            or other.pose.state in ("idle", "arrived", "failed")
+        ):
+            return math.inf
+        rest = self.ahead(math.inf)
+        if rest is None:
+            return math.inf
+        held = t - (self._held_from if self._held_from is not None else t)
+        return float(rest.length) + self.opts.wait_detour * self.spec.max_speed * held
 
     def _back_to_path(self, reason: str, failure: str) -> bool:
         """Go on along the path from where the robot is, after it left it (False: no
