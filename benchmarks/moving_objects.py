@@ -245,6 +245,7 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
     if done:
         dur = sorted(float(r["duration_s"]) for r in done)
         out["duration_s_median"] = round(dur[len(dur) // 2], 1)
+        out["duration_s_p90"] = round(dur[int(0.9 * (len(dur) - 1))], 1)
         out["duration_s_max"] = round(dur[-1], 1)
         ratio = sorted(float(r["distance"]) / float(r["optimum"]) for r in done
                        if r.get("optimum") and r.get("distance") is not None)
