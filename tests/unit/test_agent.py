@@ -16,6 +16,7 @@ from shapely.geometry import LineString, Point, Polygon
 from nrobotic.messages import MoversMsg, MoverTrack, encode
 from nrobotic.planner.scenario import load_scenario, parse_scenario
 from nrobotic.planner.world import path_length
+from nrobotic.platform import client
 from nrobotic.platform.simrun import DT, FleetSim
 from nrobotic.robots.groundtruth import GroundTruth
 from nrobotic.robots.movers import rollout_targets
@@ -988,5 +989,58 @@ def test_a_robot_within_the_gap_of_another_is_blocked_only_by_a_path_leading_clo
         assert with_path((10.0, 18.0)) is None  # off to the side, never closer
         assert with_path((20.0, 10.0)) == ("a", True)  # towards it
         assert with_path((12.0, 12.0)) == ("a", True)  # past it, closer at first
+    finally:
+        sim.close()
+
+
+def test_an_obstacle_new_on_the_map_across_the_path_ahead_is_planned_round() -> None:
+    """A map version whose new or changed obstacle the path ahead runs into makes the
+    robot plan round it at once, though no replan request came (a plan made while the
+    map changed is published after the coordinator looked); one off the path does not,
+    nor does a replan request for a map the path was made on."""
+    from nrobotic.messages import MapObstacle, ReplanRequest
+
+    sim = _lone_robot("new-on-the-map", (60.0, 20.0), (5.0, 10.0))
+    try:
+        (a,) = sim.agents
+        reply = client.submit(sim.bus, sim.keys, (55.0, 10.0), "r", 0, "m-far")
+        assert reply.ok
+        for _ in range(20):
+            sim.step()
+        assert a.path is not None and a.plan_no == 1
+        plans = a.plan_no
+
+        def new_map(*polys: list[tuple[float, float]]) -> None:
+            msg = a.map_msg.model_copy(update={
+                "version": a.map_msg.version + 1,
+                "obstacles": [*a.map_msg.obstacles, *(
+                    MapObstacle(id=f"D{k}", polygon=p, source="discovered")
+                    for k, p in enumerate(polys, len(a.map_msg.obstacles) + 1))],
+            })
+            a._on_map(sim.keys.map, encode(msg))
+
+        # off the path: no plan
+        new_map([(30.0, 14.0), (32.0, 14.0), (32.0, 16.0), (30.0, 16.0)])
+        sim.step()
+        assert a.plan_no == plans
+        # across the path ahead
+        new_map([(35.0, 9.0), (37.0, 9.0), (37.0, 11.0), (35.0, 11.0)])
+        for _ in range(3):
+            sim.step()
+        assert a.plan_no == plans + 1
+        ev = sim.data.events["r"]
+        assert any(e.kind == "replanning" and e.reason == "obstacle D2 came onto the path"
+                   for e in ev)
+        assert LineString(a.path).distance(
+            Polygon([(35, 9), (37, 9), (37, 11), (35, 11)])) >= a.radius - 1e-6
+        assert sim.data.plans["r"][-1].map_version == a.map_msg.version
+        # the coordinator's request for that obstacle, now late: the path was made on it
+        a._on_replan(sim.keys.replan("r"), encode(ReplanRequest(
+            stamp_ns=sim.clock.now_ns(), seq=9, robot_id="r",
+            reason="obstacle D2 crosses your path", obstacle_id="D2",
+            map_version=a.map_msg.version)))
+        for _ in range(3):
+            sim.step()
+        assert a.plan_no == plans + 1
     finally:
         sim.close()

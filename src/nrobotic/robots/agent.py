@@ -322,6 +322,8 @@ class RobotAgent:
             mount_radius=spec.radius, seed=self.opts.seed,
         )
         self.map_msg: MapMsg = GlobalMap.from_scenario(scenario).message(self.clock.now_ns())
+        #: the map the path was made on, and the latest it was checked against
+        self._path_made_on = self._path_map = self.map_msg
         self._map_geoms: BaseGeometry | None = None
         self._known_geom: BaseGeometry | None = None
         self.estimator = ObjectEstimator(self.map_geometry(), self.map_msg.bounds)
@@ -348,6 +350,7 @@ class RobotAgent:
         self.inbox_missions: list[Mission] = []
         self.replan_requested: str | None = None
         self.replan_stamp: int | None = None
+        self.replan_map_version = 0
 
         self.mission: Mission | None = None
         self.path: Array | None = None
@@ -516,6 +519,7 @@ class RobotAgent:
         with self.lock:
             self.replan_requested = req.reason
             self.replan_stamp = req.stamp_ns
+            self.replan_map_version = req.map_version
 
     # -- messages out ----------------------------------------------------------------
 
@@ -846,7 +850,7 @@ class RobotAgent:
         if job.tentative:
             self._begin_plan(job.reason)
         self._trigger_ns = job.trigger_ns
-        self._adopt(pts, planner, ms, job.reason)
+        self._adopt(pts, planner, ms, job.reason, job.request.map_msg)
         if job.reason == LANE_PLAN_REASON:
             self._lane_plan_spots.append(
                 (job.mission_id, job.request.start.copy(), self.plan_no)
@@ -865,10 +869,15 @@ class RobotAgent:
         """How far a plan may move its start out of an inflated margin to a free point."""
         return 3 * max(self.radius, 0.5) + self.opts.clearance
 
-    def _adopt(self, pts: Array, planner: str, compute_ms: float, reason: str) -> None:
+    def _adopt(
+        self, pts: Array, planner: str, compute_ms: float, reason: str, made_on: MapMsg,
+    ) -> None:
+        """Follow ``pts``, a plan made on the map ``made_on`` (the path message gives its
+        version; a newer map is checked against the path at the next tick)."""
         assert self.mission is not None
         self.plan_no += 1
         self.path = pts
+        self._path_made_on = self._path_map = made_on
         self.follower = PathFollower(pts)
         self.aside = False  # a path to the goal ends any stepping aside
         key = self.keys.path(self.id)
@@ -878,7 +887,7 @@ class RobotAgent:
                 stamp_ns=self.clock.now_ns(), seq=self._next(key), robot_id=self.id,
                 points=[(float(x), float(y)) for x, y in pts], planner=planner,
                 length=path_length(pts), compute_ms=compute_ms, plan_no=self.plan_no,
-                mission_id=self.mission.id, map_version=self.map_msg.version, reason=reason,
+                mission_id=self.mission.id, map_version=made_on.version, reason=reason,
                 trigger_ns=self._trigger_ns,
             ),
         )
@@ -1204,11 +1213,21 @@ class RobotAgent:
         if not self.holding_for_plan:  # else asked for once the plan running is adopted
             with self.lock:
                 request, self.replan_requested = self.replan_requested, None
+            if request and self.replan_map_version <= self._path_made_on.version:
+                request = None  # the path was made on that map already
         if request and not self.aside:
             self.replan(request, lambda: self._fail("no path after the coordinator's replan "
                                                     "request"), self.replan_stamp)
             if self.mission is None:
                 return np.zeros(2)
+        elif not self.holding_for_plan and not self.aside:
+            crossing = self._new_obstacle_on_path()
+            if crossing is not None:
+                self.replan(f"obstacle {crossing} came onto the path",
+                            lambda: self._fail(f"no path round obstacle {crossing}"),
+                            self.clock.now_ns())
+                if self.mission is None:
+                    return np.zeros(2)
         # arrived?
         if self.aside and np.linalg.norm(self.position - self.path[-1]) < self.opts.goal_tolerance:
             if self.in_the_way_of() is None:
@@ -1365,6 +1384,31 @@ class RobotAgent:
     #: when the robot began holding for other robots (kept over the plans it tried
     #: meanwhile; None once it goes on)
     _held_from: float | None = None
+
+    def _new_obstacle_on_path(self) -> str | None:
+        """The id of an obstacle of the map, new or changed since the map the path was
+        made on, that the path ahead comes within the robot's radius of (checked once per
+        map version). The coordinator asks a robot whose published path an obstacle
+        crosses to replan, but a plan made while the map changed is published after the
+        coordinator looked (traced, warehouse6: r5's plan round pallet1, made on the map
+        before r2's report of the pallet's corner and adopted after it, led into the
+        corner; the robot's sensors take returns the map explains for known, so it did
+        not stop)."""
+        made_on = self._path_map
+        if self.map_msg.version <= made_on.version:
+            return None
+        self._path_map = self.map_msg
+        before = {o.id: (o.polygon, o.holes) for o in made_on.obstacles}
+        changed = [o for o in self.map_msg.obstacles if before.get(o.id) != (o.polygon, o.holes)]
+        if not changed:
+            return None
+        rest = self.ahead(math.inf)
+        if rest is None:
+            return None
+        for o in changed:
+            if rest.distance(Polygon(o.polygon, o.holes)) < self.radius - 1e-6:
+                return o.id
+        return None
 
     def wait_detour_limit(self, rid: str, t: float) -> float:
         """The longest plan the robot takes round robot ``rid`` it has held for, at time
