@@ -20,7 +20,8 @@ For each scenario (a bundled name or a JSON file):
   launch SCENARIO --runs-dir DIR``, by hand or in a loop), read from their run folders'
   summaries; with their recordings, also what the plans after each mission's first
   added to the robots' ways, by the kind of their reason (``plan_extra_m_by_reason``:
-  where the distance over the first plan's went).
+  where the distance over the first plan's went), and the robots' yields by the kind
+  of their reason (``yields_by_reason``).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -147,16 +148,20 @@ def _process_run(summary: dict[str, Any], k: int, wall_s: float | None,
 
 def _reason_kind(reason: str) -> str:
     """A plan's reason without the robot, obstacle and figures it names."""
-    reason = re.sub(r"\b(robot|obstacle) \S+", r"\1 X", reason)
+    reason = re.sub(r"\b(robot|obstacle) [^\s:,;]+", r"\1 X", reason)
     return re.sub(r"\d+(\.\d+)?", "N", reason)
 
 
-def plan_extras(recording: Path) -> tuple[dict[str, list[float]], dict[str, float]]:
+def plan_extras(
+    recording: Path,
+) -> tuple[dict[str, list[float]], dict[str, float], dict[str, int]]:
     """How much each plan after a mission's first added to the way left (the new path's
     length less that of the plan it replaced, from where the new one starts), metres,
-    listed by the kind of its reason; and each robot's first plan's length (of its
-    mission's, if it had one). A robot's distance is its first plan's length, plus
-    these, plus what it drove off its paths (out of moving objects' ways, braking)."""
+    listed by the kind of its reason; each robot's first plan's length (of its
+    mission's, if it had one); and how many times the robots yielded, by the kind of
+    the reason (holding for a robot, holding on for it rather than a long detour, a
+    moving object near...). A robot's distance is its first plan's length, plus the
+    extras, plus what it drove off its paths (out of moving objects' ways, braking)."""
     from shapely.geometry import LineString, Point
 
     from nrobotic.platform.reader import decode_run, read_recording
@@ -172,7 +177,13 @@ def plan_extras(recording: Path) -> tuple[dict[str, list[float]], dict[str, floa
             line, start = LineString(a.points), Point(b.points[0])
             left = line.length - line.project(start) + line.distance(start)
             out.setdefault(_reason_kind(b.reason), []).append(round(b.length - left, 2))
-    return out, first
+    yields: dict[str, int] = {}
+    for events in run.data.events.values():
+        for e in events:
+            if e.kind == "yielding":
+                kind = _reason_kind(e.reason)
+                yields[kind] = yields.get(kind, 0) + 1
+    return out, first, dict(sorted(yields.items(), key=lambda kv: -kv[1]))
 
 
 def _extras_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -204,8 +215,9 @@ def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
         run = _process_run(summary, k, None, str(folder))
         recordings = sorted(folder.glob("*.mcap"))
         if recordings:
-            extras, first = plan_extras(recordings[0])
+            extras, first, yields = plan_extras(recordings[0])
             run["plan_extra_m"] = extras
+            run["yields"] = yields
             # the robots' distances: the optimum, the first plans over it, what the
             # plans after added, and what was driven off the paths
             rr = [r for r in summary["robots"] if r["id"] in first and r.get("distance")
@@ -385,6 +397,12 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
         tot = totals(entries)
         if any(run.get("plan_extra_m") for run in entries):
             tot["plan_extra_m_by_reason"] = _extras_totals(entries)
+        if any(run.get("yields") for run in entries):
+            yields: dict[str, int] = {}
+            for run in entries:
+                for kind, n in (run.get("yields") or {}).items():
+                    yields[kind] = yields.get(kind, 0) + n
+            tot["yields_by_reason"] = dict(sorted(yields.items(), key=lambda kv: -kv[1]))
         splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
         if splits:
             tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)

@@ -14,7 +14,7 @@ from shapely.geometry import LineString
 from nrobotic.bus import MemoryBus
 from nrobotic.config import ManualClock
 from nrobotic.keys import Keys
-from nrobotic.messages import PathMsg, encode
+from nrobotic.messages import Event, PathMsg, encode
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.recorder import Recorder, RecordingWriter, run_metadata
 
@@ -108,9 +108,20 @@ def test_plan_extras_are_what_each_plan_added_to_the_way_left(tmp_path: Path) ->
             length=length, plan_no=no, mission_id=mission, reason=reason)))
         clock.advance(0.1)
         rec.pump()
+    for rid, reason in (("r1", "holding for robot r2"), ("r2", "holding for robot r1"),
+                        ("r1", "holding on for robot r2: the plan round it is 40.5 m long, "
+                               "waiting so far is worth 12.0 m")):
+        bus.put(keys.events(rid), encode(Event(
+            stamp_ns=clock.now_ns(), robot_id=rid, kind="yielding", reason=reason)))
+        bus.put(keys.events(rid), encode(Event(
+            stamp_ns=clock.now_ns(), robot_id=rid, kind="planned", reason="initial")))
+        clock.advance(0.1)
+        rec.pump()
     rec.stop()
     writer.close()
-    extras, first = _bench().plan_extras(path)
+    extras, first, yields = _bench().plan_extras(path)
+    assert yields == {"holding for robot X": 2, "holding on for robot X: the plan round "
+                      "it is N m long, waiting so far is worth N m": 1}
     assert first == {"r1": 10.0, "r2": 8.0}
     assert extras == {"waited N s for robot X": [6.0, 0.0],
                       "obstacle X crosses your path": [2.0]}
