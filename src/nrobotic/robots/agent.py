@@ -1213,8 +1213,8 @@ class RobotAgent:
         if not self.holding_for_plan:  # else asked for once the plan running is adopted
             with self.lock:
                 request, self.replan_requested = self.replan_requested, None
-            if request and self.replan_map_version <= self._path_made_on.version:
-                request = None  # the path was made on that map already
+            if request and 0 < self.replan_map_version <= self._path_made_on.version:
+                request = None  # the path was made on that map already (0: not said)
         if request and not self.aside:
             self.replan(request, lambda: self._fail("no path after the coordinator's replan "
                                                     "request"), self.replan_stamp)
@@ -1387,13 +1387,13 @@ class RobotAgent:
 
     def _new_obstacle_on_path(self) -> str | None:
         """The id of an obstacle of the map, new or changed since the map the path was
-        made on, that the path ahead comes within the robot's radius of (checked once per
-        map version). The coordinator asks a robot whose published path an obstacle
-        crosses to replan, but a plan made while the map changed is published after the
-        coordinator looked (traced, warehouse6: r5's plan round pallet1, made on the map
-        before r2's report of the pallet's corner and adopted after it, led into the
-        corner; the robot's sensors take returns the map explains for known, so it did
-        not stop)."""
+        last checked against (at first the one it was made on), that the path ahead comes
+        within the robot's radius of; each map version is checked once. The coordinator
+        asks a robot whose published path an obstacle crosses to replan, but a plan made
+        while the map changed is published after the coordinator looked (traced,
+        warehouse6: r5's plan round pallet1, made on the map before r2's report of the
+        pallet's corner and adopted after it, led into the corner; the robot's sensors
+        take returns the map explains for known, so it did not stop)."""
         made_on = self._path_map
         if self.map_msg.version <= made_on.version:
             return None
