@@ -44,6 +44,7 @@ import re
 import sys
 import tempfile
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -177,13 +178,9 @@ def plan_extras(
             line, start = LineString(a.points), Point(b.points[0])
             left = line.length - line.project(start) + line.distance(start)
             out.setdefault(_reason_kind(b.reason), []).append(round(b.length - left, 2))
-    yields: dict[str, int] = {}
-    for events in run.data.events.values():
-        for e in events:
-            if e.kind == "yielding":
-                kind = _reason_kind(e.reason)
-                yields[kind] = yields.get(kind, 0) + 1
-    return out, first, dict(sorted(yields.items(), key=lambda kv: -kv[1]))
+    yields = Counter(_reason_kind(e.reason) for events in run.data.events.values()
+                     for e in events if e.kind == "yielding")
+    return out, first, dict(yields.most_common())
 
 
 def _extras_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -397,12 +394,9 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
         tot = totals(entries)
         if any(run.get("plan_extra_m") for run in entries):
             tot["plan_extra_m_by_reason"] = _extras_totals(entries)
-        if any(run.get("yields") for run in entries):
-            yields: dict[str, int] = {}
-            for run in entries:
-                for kind, n in (run.get("yields") or {}).items():
-                    yields[kind] = yields.get(kind, 0) + n
-            tot["yields_by_reason"] = dict(sorted(yields.items(), key=lambda kv: -kv[1]))
+        yields = sum((Counter(run.get("yields") or {}) for run in entries), Counter())
+        if yields:
+            tot["yields_by_reason"] = dict(yields.most_common())
         splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
         if splits:
             tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)
