@@ -926,6 +926,56 @@ def test_a_robot_back_where_lanes_turned_it_plans_no_more_to_cross_them_there() 
     assert lane_plans(0.0) == [1, 1, 1]
 
 
+def test_a_robot_back_at_a_lane_it_was_turned_from_crosses_it_from_anywhere_that_side() -> None:
+    """Back at the side of a lane that a plan to cross the lanes turned it from, far
+    from that plan's place (traced: plans made 6-9 m apart north of warehouse6's main
+    aisle sent a robot east and back west twice), a robot whose path crosses that lane
+    plans no more to cross it; from the lane's other side, or with its path running
+    along the lane, it does."""
+    from nrobotic.robots.kinematics import PathFollower
+
+    scn = parse_scenario({
+        "name": "lane", "bounds": [0, 0, 60, 40],
+        "robots": [{"id": "r", "start": [10, 4], "radius": 0.8, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [10, 36]}],
+    })
+    sim = Sim(scn)
+    (agent,) = sim.agents
+    try:
+        sim.step()
+        assert agent.mission is not None and agent.path is not None
+        for x in range(1, 60):
+            agent.lanes.add(float(x), 12.0, 3.0, 0.0, 3.0)
+        looks = 0
+
+        def lane_plan(at: tuple[float, float], *via: tuple[float, float]) -> int:
+            """From ``at``, the path set to run through ``via`` (another plan), whether a
+            look at the lanes makes a plan to cross them."""
+            nonlocal looks
+            looks += 1
+            agent.robot.x, agent.robot.y = at
+            path = np.array([at, *via])
+            agent.path, agent.follower = path, PathFollower(path)
+            agent.plan_no += 1
+            before = agent.plan_no
+            agent._keep_to_lane_crossings(10.0 * looks, [])
+            return agent.plan_no - before
+
+        # (the dashes, from x 1, are 6 m long with 3.2 m gaps: paths cross dashes)
+        assert lane_plan((12.0, 4.0), (12.0, 36.0)) == 1  # south of it, the first time
+        # 18 m east, still south of it, beyond lane_loop_m: crossed without a plan
+        assert lane_plan((30.0, 6.0), (30.0, 36.0)) == 0
+        # running along the lane: planned round
+        assert lane_plan((40.0, 6.0), (40.0, 12.0), (10.0, 12.0), (10.0, 36.0)) == 1
+        # from the north side: planned
+        assert lane_plan((50.0, 20.0), (50.0, 4.0)) == 1
+        # with lane_loop_m 0 the rule is off
+        agent.opts = agent.opts.model_copy(update={"lane_loop_m": 0.0})
+        assert lane_plan((30.0, 6.0), (30.0, 36.0)) == 1
+    finally:
+        sim.close()
+
+
 
 def test_a_robot_standing_while_it_plans_is_not_held_for_by_its_old_path() -> None:
     """A higher-priority robot whose path crosses ours ahead is held for while it drives,

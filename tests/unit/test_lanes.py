@@ -213,3 +213,21 @@ def test_stretches_of_one_aisle_seen_apart_are_one_lane_with_one_set_of_gaps() -
     gaps = [x for x in np.arange(1.0, 99.0, 0.25)
             if not any(LineString([(x, 17.0), (x, 23.0)]).intersects(d) for d in dashes)]
     assert gaps and max(np.diff(gaps)) < 7.5 and gaps[0] < 8.0 and gaps[-1] > 92.0
+
+
+def test_the_lanes_a_line_runs_into_and_the_sides_of_them() -> None:
+    """``crossings`` gives the strips a line runs into with their heading; two points
+    are on one side of a strip when they lie outside it, across its heading alike."""
+    from nrobotic.robots.lanes import same_side
+
+    lanes = Lanes()
+    for y in range(1, 40):
+        lanes.add(20.0, float(y), 0.0, 3.0, 2.0)  # a lane along x 20, heading +y
+    assert lanes.crossings(LineString([(0, 5), (10, 5)])) == []
+    ((strip, u),) = lanes.crossings(LineString([(10, 5), (30, 8)]))
+    assert abs(abs(float(u[1])) - 1.0) < 1e-6
+    west, east = np.array([12.0, 3.0]), np.array([28.0, 30.0])
+    assert same_side(strip, u, west, np.array([5.0, 35.0]))
+    assert same_side(strip, -u, west, np.array([5.0, 35.0]))  # the heading is undirected
+    assert not same_side(strip, u, west, east)
+    assert not same_side(strip, u, west, np.array([20.0, 10.0]))  # in the lane

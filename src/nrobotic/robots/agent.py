@@ -65,7 +65,7 @@ from nrobotic.robots.estimate import ObjectEstimator, linked_groups
 from nrobotic.robots.freegrid import FreeGrid
 from nrobotic.robots.groundtruth import GroundTruth, Scene, polygon_edges
 from nrobotic.robots.kinematics import HolonomicRobot, PathFollower, stopping_distance
-from nrobotic.robots.lanes import Lanes
+from nrobotic.robots.lanes import Lanes, same_side
 from nrobotic.robots.movers import (
     KNOWN_SIGMA,
     Cones,
@@ -271,6 +271,8 @@ class _PlanJob:
     resent: int = 0
     #: what to do when a plan that is not tentative finds no path
     on_fail: Callable[[], None] | None = None
+    #: a plan to cross the lanes: the lanes' strips the path it replaces ran into
+    crossed: list[Polygon] = field(default_factory=list)
 
 
 #: another robot's path ahead, and how far its farthest vertex lies from that robot
@@ -380,8 +382,9 @@ class RobotAgent:
         self._last_way_plan = -1e9
         self.lanes = Lanes()
         self._last_lane_plan = -1e9
-        #: where plans to cross the lanes were adopted: mission id, position, plan number
-        self._lane_plan_spots: list[tuple[str, Array, int]] = []
+        #: where plans to cross the lanes were adopted: mission id, position, plan
+        #: number, and the lanes' strips the path they replaced ran into
+        self._lane_plan_spots: list[tuple[str, Array, int, list[Polygon]]] = []
         self._way_hold = False
         #: since when the robot stands at the edge of a lane ahead, looking along it; and
         #: until when it may drive into that lane (it looked)
@@ -655,19 +658,22 @@ class RobotAgent:
     def plan_later(
         self, reason: str, keep_out: list[BaseGeometry] | None = None,
         lanes_only: bool = False, max_length: float = math.inf,
+        crossed: list[Polygon] | None = None,
     ) -> bool:
         """Start a tentative plan (:meth:`plan` with ``keep_out`` or ``lanes_only``: the
         robot keeps its path unless one is found, no longer than ``max_length``) by the
         planner. The control loop goes on meanwhile and adopts the path at the first
         tick after it is found (:meth:`_collect_plan`); made inline (a manual clock), it
         is adopted at once, as :meth:`plan` would. False if a plan is running already or
-        none could be started."""
+        none could be started. ``crossed``: for a plan to cross the lanes, the strips
+        the path ran into (remembered with it, :meth:`_back_where_lanes_turned_it`)."""
         if self._job is not None:
             return False
         job = self._plan_job(reason, None, keep_out, True, lanes_only)
         if job is None:
             return False
         job.max_length = max_length
+        job.crossed = list(crossed or [])
         self._send(job)
         self._collect_plan()
         return True
@@ -853,7 +859,7 @@ class RobotAgent:
         self._adopt(pts, planner, ms, job.reason, job.request.map_msg)
         if job.reason == LANE_PLAN_REASON:
             self._lane_plan_spots.append(
-                (job.mission_id, job.request.start.copy(), self.plan_no)
+                (job.mission_id, job.request.start.copy(), self.plan_no, job.crossed)
             )
         return True
 
@@ -1882,29 +1888,46 @@ class RobotAgent:
             return
         # the dashes it runs into, less those of lane_keep_out's exceptions
         hit = np.asarray(shapely.intersects(ahead, dashes), dtype=bool)
-        if not hit.any() or not (hit & self._lane_dashes_kept(dashes)).any():
+        hit &= self._lane_dashes_kept(dashes)
+        if not hit.any():
             return
-        if self._back_where_lanes_turned_it():
+        into = shapely.union_all(dashes[hit])
+        crossings = [(g, u) for g, u in self.lanes.crossings(ahead) if g.intersects(into)]
+        if self._back_where_lanes_turned_it(crossings):
             return
         self._last_lane_plan = t
-        self.plan_later(LANE_PLAN_REASON, lanes_only=True)
+        self.plan_later(LANE_PLAN_REASON, lanes_only=True, crossed=[g for g, _ in crossings])
 
-    def _back_where_lanes_turned_it(self) -> bool:
-        """The robot is back, within ``lane_loop_m``, where a plan to cross the lanes
-        was adopted in this mission, and another plan sent it elsewhere since: it
-        then plans no more to cross the lanes there, and goes on along its path (the
+    def _back_where_lanes_turned_it(self, crossings: list[tuple[Polygon, Array]]) -> bool:
+        """Whether the robot is back where a plan to cross the lanes was adopted in this
+        mission, another plan having sent it elsewhere since: within ``lane_loop_m`` of
+        that place, or, its path ahead running into the same lane (``crossings``: the
+        strips it runs into with their headings; one overlapping a strip that path ran
+        into) from the same side and crossing it (in it for at most ``lane_dash_m``).
+        It then plans no more to cross the lanes there, and goes on along its path (the
         way rule and the look along the lane guard the crossing). Traced: in
         warehouse6 such a plan at the main aisle's west end sent a robot east along
         the south aisle, a plan round the forklift's way sent it back west, over and
-        over: it arrived after 1058 s."""
+        over: it arrived after 1058 s. And such loops where the plans were made 6-9 m
+        apart, north of the main aisle in the open hall west of the shelves (254 s
+        against 140 s)."""
         if self.mission is None or self.opts.lane_loop_m <= 0:
             return False
         p = self.position
-        return any(
-            mid == self.mission.id and self.plan_no > no
-            and float(np.linalg.norm(p - at)) <= self.opts.lane_loop_m
-            for mid, at, no in self._lane_plan_spots
-        )
+        spots = [(at, crossed) for mid, at, no, crossed in self._lane_plan_spots
+                 if mid == self.mission.id and self.plan_no > no]
+        if any(float(np.linalg.norm(p - at)) <= self.opts.lane_loop_m for at, _ in spots):
+            return True
+        if not crossings or not spots:
+            return False
+        whole = self.ahead(math.inf)
+        for strip, u in crossings:
+            if whole is not None and whole.intersection(strip).length > self.opts.lane_dash_m:
+                continue  # along the lane, not across it
+            if any(same_side(strip, u, at, p) and any(strip.intersects(g) for g in crossed)
+                   for at, crossed in spots):
+                return True
+        return False
 
     def _look_before_lanes(self, t: float) -> float | None:
         """How far along its path the robot may go before a lane it is about to drive

@@ -48,7 +48,10 @@ class Lanes:
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, object, float, float], list[Polygon]] | None = None
         self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
-        self._strips: tuple[tuple[int, object], list[Polygon], list[Array | None]] | None = None
+        # key, the strips, the heading of each that is a straight lane in a corridor
+        # (else None), and each one's heading
+        self._strips: tuple[tuple[int, object], list[Polygon], list[Array | None],
+                            list[Array]] | None = None
         self._walls: BaseGeometry | None = None
         self._walls_key: object = None
         self._far = 0.0
@@ -89,15 +92,15 @@ class Lanes:
         key = (len(self._pts), self._walls_key, dash_m, gap_m)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        out = [g for g, _ in self._lanes(dash_m + gap_m, dash_m)]
+        out = [g for g, _, _ in self._lanes(dash_m + gap_m, dash_m)]
         self._cache = (key, out)
         return out
 
-    def _lanes(self, period: float, dash_m: float) -> list[tuple[Polygon, Array | None]]:
+    def _lanes(self, period: float, dash_m: float) -> list[tuple[Polygon, Array, bool]]:
         """Each lane's cells whose distance along it, modulo ``period``, is under
-        ``dash_m``, merged, each with the lane's (undirected) heading if it is a
-        straight lane in a corridor (:meth:`bound`), else None."""
-        out: list[tuple[Polygon, Array | None]] = []
+        ``dash_m``, merged, each with the lane's (undirected) heading, as a unit vector,
+        and whether it is a straight lane in a corridor (:meth:`bound`)."""
+        out: list[tuple[Polygon, Array, bool]] = []
         half = self.spacing_m * 0.6
         for idx in self._groups():
             lane = self._pts[idx]
@@ -108,8 +111,7 @@ class Lanes:
             if goes_on:
                 cells += self._beyond(u, base, hw, along, period, dash_m)
             if cells:
-                out.extend((g, u if goes_on else None)
-                           for g in _polygons(shapely.union_all(cells)))
+                out.extend((g, u, goes_on) for g in _polygons(shapely.union_all(cells)))
         return out
 
     def _groups(self) -> list[npt.NDArray[np.intp]]:
@@ -211,8 +213,17 @@ class Lanes:
         key = (len(self._pts), self._walls_key)
         if self._strips is None or self._strips[0] != key:
             whole = self._lanes(1.0, math.inf)
-            self._strips = (key, [g for g, _ in whole], [u for _, u in whole])
+            self._strips = (key, [g for g, _, _ in whole],
+                            [u if on else None for _, u, on in whole], [u for _, u, _ in whole])
         return self._strips[1]
+
+    def crossings(self, line: LineString) -> list[tuple[Polygon, Array]]:
+        """The lanes' strips (:meth:`strips`) that ``line`` runs into, each with its
+        lane's (undirected) heading as a unit vector."""
+        strips = self.strips()
+        assert self._strips is not None
+        return [(s, u.copy()) for s, u in zip(strips, self._strips[3], strict=True)
+                if s.intersects(line)]
 
     def heading_at(self, x: float, y: float) -> Array | None:
         """The (undirected) heading, as a unit vector, of a straight lane in a corridor
@@ -282,6 +293,16 @@ def _cut(lo: float, hi: float, period: float, dash_m: float) -> list[tuple[float
         if s1 > s0:
             out.append((s0, s1))
     return out
+
+
+def same_side(strip: Polygon, u: Array, a: Array, b: Array) -> bool:
+    """Whether the points ``a`` and ``b`` both lie outside ``strip`` and on one side of
+    the line along ``u`` (its lane's heading) through its centroid."""
+    if strip.covers(Point(*a)) or strip.covers(Point(*b)):
+        return False
+    c = np.asarray(strip.centroid.coords[0])
+    da, db = np.asarray(a, dtype=float) - c, np.asarray(b, dtype=float) - c
+    return float(u[0] * da[1] - u[1] * da[0]) * float(u[0] * db[1] - u[1] * db[0]) > 0.0
 
 
 def _strip(c: Array, u: Array, half_len: float, half_width: float) -> Polygon:
