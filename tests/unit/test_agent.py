@@ -963,15 +963,16 @@ def test_a_robot_back_at_a_lane_it_was_turned_from_crosses_it_from_anywhere_that
 
         # (the dashes, from x 1, are 6 m long with 3.2 m gaps: paths cross dashes)
         assert lane_plan((12.0, 4.0), (12.0, 36.0)) == 1  # south of it, the first time
-        # 18 m east, still south of it, beyond lane_loop_m: crossed without a plan
-        assert lane_plan((30.0, 6.0), (30.0, 36.0)) == 0
+        # 20 m east, still south of it, beyond lane_loop_m: crossed without a plan,
+        # slanting (6.1 m in the 6 m wide strip, 1.2 m along it)
+        assert lane_plan((32.0, 6.0), (26.0, 36.0)) == 0
         # running along the lane: planned round
         assert lane_plan((40.0, 6.0), (40.0, 12.0), (10.0, 12.0), (10.0, 36.0)) == 1
         # from the north side: planned
         assert lane_plan((50.0, 20.0), (50.0, 4.0)) == 1
         # with lane_loop_m 0 the rule is off
         agent.opts = agent.opts.model_copy(update={"lane_loop_m": 0.0})
-        assert lane_plan((30.0, 6.0), (30.0, 36.0)) == 1
+        assert lane_plan((32.0, 6.0), (26.0, 36.0)) == 1
     finally:
         sim.close()
 

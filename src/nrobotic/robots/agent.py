@@ -279,6 +279,12 @@ class _PlanJob:
 _Ahead = tuple[LineString, float]
 
 
+def _span_along(g: BaseGeometry, u: Array) -> float:
+    """How far ``g`` spans along the unit vector ``u``, metres (0 for nothing)."""
+    xy = shapely.get_coordinates(g)
+    return float(np.ptp(xy @ u)) if len(xy) else 0.0
+
+
 def _standing(o: Other) -> Other:
     """A robot not heard from lately, as a still disc where it was last seen (no path)."""
     pose = o.pose.model_copy(update={"vx": 0.0, "vy": 0.0, "state": "idle"})
@@ -1903,7 +1909,9 @@ class RobotAgent:
         mission, another plan having sent it elsewhere since: within ``lane_loop_m`` of
         that place, or, its path ahead running into the same lane (``crossings``: the
         strips it runs into with their headings; one overlapping a strip that path ran
-        into) from the same side and crossing it (in it for at most ``lane_dash_m``).
+        into) from the same side and crossing it (what of the path ahead lies in the
+        strip spans at most ``lane_dash_m`` along the lane's heading: strips are 4-9 m
+        wide, and a slanting crossing runs as long in them).
         It then plans no more to cross the lanes there, and goes on along its path (the
         way rule and the look along the lane guard the crossing). Traced: in
         warehouse6 such a plan at the main aisle's west end sent a robot east along
@@ -1922,7 +1930,8 @@ class RobotAgent:
             return False
         whole = self.ahead(math.inf)
         for strip, u in crossings:
-            if whole is not None and whole.intersection(strip).length > self.opts.lane_dash_m:
+            inside = None if whole is None else whole.intersection(strip)
+            if inside is not None and _span_along(inside, u) > self.opts.lane_dash_m:
                 continue  # along the lane, not across it
             if any(same_side(strip, u, at, p) and any(strip.intersects(g) for g in crossed)
                    for at, crossed in spots):
