@@ -96,6 +96,37 @@ def test_moving_object_is_not_reported_as_a_static_obstacle() -> None:
     assert not [o for o in sim.coord.map.obstacles.values() if o.source == "discovered"]
 
 
+def test_a_big_moving_object_driving_past_or_turning_back_is_not_reported() -> None:
+    """A forklift (radius 2 m) drives up and down an aisle between shelves; a robot
+    crossing the aisle holds at its edge, looking along it, and its sonar's returns of
+    the forklift's side, on the cones' axes at a range that hardly changes, seem still.
+    Where its tracks of the forklift lie over them, or the forklift turns back in its
+    lane, they are not reported (traced: such reports stayed on the map as objects
+    across warehouse6's main aisle, and robots went round them)."""
+    scn = parse_scenario({
+        "name": "aisle", "bounds": [0, 0, 60, 40],
+        "obstacles": [{"id": "s1", "polygon": [[10, 26], [28, 26], [28, 38], [10, 38]]},
+                      {"id": "s2", "polygon": [[32, 26], [50, 26], [50, 38], [32, 38]]},
+                      {"id": "s3", "polygon": [[10, 2], [28, 2], [28, 14], [10, 14]]},
+                      {"id": "s4", "polygon": [[32, 2], [50, 2], [50, 14], [32, 14]]}],
+        "dynamic_obstacles": [{"circle": {"center": [4, 20], "radius": 2.0},
+                               "waypoints": [[4, 20], [56, 20]], "speed": 3.0, "loop": False}],
+        "robots": [{"id": "r", "start": [30, 39], "radius": 0.8, "max_speed": 5.0}],
+        "missions": [{"robot": "r", "goal": [30, 1]}],
+    })
+    for seed in (1, 3):  # before, one reported the forklift where it turns, one beside it
+        sim = Sim(scn, seed=seed)
+        try:
+            summary = sim.run(200)
+            (r,) = summary["robots"]  # type: ignore[misc]
+            assert r["outcome"] == "succeeded" and r["min_obstacle_clearance"] >= 0, r
+            found = [o.polygon for o in sim.coord.map.obstacles.values()
+                     if o.source == "discovered"]
+            assert not found, (seed, found)
+        finally:
+            sim.close()
+
+
 def _tell_mover(sim: Sim, x: float, y: float, vx: float, vy: float) -> None:
     """A robot "spotter" (not in the fleet) shares a track of a moving object."""
     now = sim.clock.now_ns()

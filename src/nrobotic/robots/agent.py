@@ -1327,7 +1327,7 @@ class RobotAgent:
                     self.blocked_since = None
                     self.state = "moving"
                     return self.brake()
-                if support == "moving":
+                if support == "moving" or self._on_a_mover(blocker, discs):
                     return self.brake()
                 self._report(blocker)
                 seen = self.t0_ns + int(self.blocked_since * 1e9)
@@ -2212,6 +2212,27 @@ class RobotAgent:
         if self.estimator.moving_share(poly) >= 1.0 / 3.0:
             return True
         return self._fresh_support(poly) != "static"
+
+    def _on_a_mover(self, poly: Polygon, discs: list[Disc]) -> bool:
+        """A moving object's disc reaches ``poly``: its returns, however still they
+        seem, and no static object to report. The disc of a tracked moving object
+        where it is now (``discs``; those known to stand still are not among them,
+        :meth:`_mover_discs`), or, in a lane (where moving objects were seen driving),
+        that of any track, one standing still too: where the forklift turns back, its
+        track slows through standing. Traced: a robot standing at the main aisle's
+        edge, looking along it, took the forklift driving past 4.5 m off for a static
+        object, its sonar cones' returns lying on their axes at a range that hardly
+        changed as the forklift's side went by, though its own track of the forklift
+        (sure, 3 m/s) lay over them; the object stayed on the map, across the aisle's
+        west end, and sent robots round it. A static object under such a disc is
+        reported once the mover has gone on (or its track ended)."""
+        if any(poly.distance(Point(d.x, d.y)) <= d.radius for d in discs):
+            return True
+        if not self.tracks.tracks or not any(g.intersects(poly) for g in self.lanes.strips()):
+            return False
+        t = self.sim_s()
+        return any(poly.distance(Point(*trk.at(t))) <= trk.radius + self.opts.mover_extent
+                   for trk in self.tracks.tracks)
 
     def _grow_sensed(self, poly: Polygon) -> Polygon | None:
         """When ``poly`` touches an object this robot already reported, the two merged;
