@@ -20,8 +20,9 @@ For each scenario (a bundled name or a JSON file):
   launch SCENARIO --runs-dir DIR``, by hand or in a loop), read from their run folders'
   summaries; with their recordings, also what the plans after each mission's first
   added to the robots' ways, by the kind of their reason (``plan_extra_m_by_reason``:
-  where the distance over the first plan's went), and the robots' yields by the kind
-  of their reason (``yields_by_reason``).
+  where the distance over the first plan's went), the robots' yields by the kind
+  of their reason (``yields_by_reason``), and the false objects: discovered objects on
+  the last map that lie on no hidden object of the scenario (``false_objects``).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -183,6 +184,29 @@ def plan_extras(
     return out, first, dict(yields.most_common())
 
 
+def false_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
+    """The discovered objects on the run's last map that lie on none of the scenario's
+    hidden objects (within 0.5 m): a moving object or noise reported as a static one.
+    Nothing takes a discovered object off the map, so robots plan round it for the rest
+    of the run."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    from nrobotic.planner.scenario import load_scenario
+    from nrobotic.platform.reader import decode_run, read_recording
+
+    hidden = [o.geometry().buffer(0.5) for o in load_scenario(_scenario_path(scenario))
+              .hidden_obstacles]
+    last = decode_run(read_recording(recording)).data.map
+    out = []
+    for o in [] if last is None else last.obstacles:
+        g = Polygon(o.polygon)
+        if o.source == "discovered" and not any(g.intersects(h) for h in hidden):
+            out.append({"id": o.id, "bounds": [round(v, 1) for v in shapely.bounds(g)],
+                        "reported_by": list(o.reported_by)})
+    return out
+
+
 def _extras_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Per kind of reason: plans, the metres they added in all (and their share of all
     added), p90 and most added by one."""
@@ -215,6 +239,7 @@ def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
             extras, first, yields = plan_extras(recordings[0])
             run["plan_extra_m"] = extras
             run["yields"] = yields
+            run["false_objects"] = false_objects(recordings[0], str(summary["scenario"]))
             # the robots' distances: the optimum, the first plans over it, what the
             # plans after added, and what was driven off the paths
             rr = [r for r in summary["robots"] if r["id"] in first and r.get("distance")
@@ -397,6 +422,11 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
         yields = sum((Counter(run.get("yields") or {}) for run in entries), Counter())
         if yields:
             tot["yields_by_reason"] = dict(yields.most_common())
+        found = [run["false_objects"] for run in entries if "false_objects" in run]
+        if found:
+            tot["false_objects"] = sum(len(f) for f in found)
+            tot["runs_with_false_objects"] = sum(1 for f in found if f)
+            tot["runs_checked_for_false_objects"] = len(found)
         splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
         if splits:
             tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)

@@ -125,3 +125,40 @@ def test_plan_extras_are_what_each_plan_added_to_the_way_left(tmp_path: Path) ->
     assert first == {"r1": 10.0, "r2": 8.0}
     assert extras == {"waited N s for robot X": [6.0, 0.0],
                       "obstacle X crosses your path": [2.0]}
+
+
+def test_false_objects_are_the_discovered_ones_on_no_hidden_object(tmp_path: Path) -> None:
+    """Of the discovered objects on a recording's last map, those lying on none of the
+    scenario's hidden objects (within 0.5 m) are false: a moving object or noise."""
+    from nrobotic.messages import MapMsg, MapObstacle
+
+    keys, clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
+    scenario = parse_scenario({"name": "x", "bounds": [0, 0, 120, 72], "obstacles": []})
+    bus = MemoryBus()
+    path = tmp_path / "run.mcap"
+    writer = RecordingWriter(path, run_metadata("t", "nrobotic/**", clock, scenario))
+    rec = Recorder(bus, writer, clock)  # type: ignore[arg-type]
+    rec.start()
+
+    def put_map(version: int, obstacles: list[MapObstacle]) -> None:
+        bus.put(keys.map, encode(MapMsg(stamp_ns=clock.now_ns(), version=version,
+                                        bounds=(0, 0, 120, 72), obstacles=obstacles)))
+        clock.advance(0.1)
+        rec.pump()
+
+    square = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+
+    def at(x: float, y: float, oid: str, source: str = "discovered") -> MapObstacle:
+        return MapObstacle(id=oid, polygon=[(x + a, y + b) for a, b in square],
+                           source=source, reported_by=["r1"])  # type: ignore[arg-type]
+
+    put_map(1, [at(10, 36, "D1")])  # only the last map counts
+    # warehouse6's pallet1 is 29-33 x 18-22: D2 on it, D3 0.4 m off its edge, D4 in the
+    # main aisle, S1 a known object
+    put_map(2, [at(30, 19, "D2"), at(33.4, 19, "D3"), at(50, 36, "D4"),
+                at(70, 36, "S1", "known")])
+    rec.stop()
+    writer.close()
+    found = _bench().false_objects(path, "warehouse6")
+    assert [f["id"] for f in found] == ["D4"]
+    assert found[0]["bounds"] == [50.0, 36.0, 51.0, 37.0] and found[0]["reported_by"] == ["r1"]
