@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import itertools
 import json
 import platform
@@ -154,6 +155,15 @@ def _reason_kind(reason: str) -> str:
     return re.sub(r"\d+(\.\d+)?", "N", reason)
 
 
+@functools.lru_cache(maxsize=1)
+def _decoded(recording: Path) -> Any:
+    """A recording read and decoded (``nrobotic.platform.reader.decode_run``), kept for
+    the next reader of the same file."""
+    from nrobotic.platform.reader import decode_run, read_recording
+
+    return decode_run(read_recording(recording))
+
+
 def plan_extras(
     recording: Path,
 ) -> tuple[dict[str, list[float]], dict[str, float], dict[str, int]]:
@@ -166,9 +176,7 @@ def plan_extras(
     extras, plus what it drove off its paths (out of moving objects' ways, braking)."""
     from shapely.geometry import LineString, Point
 
-    from nrobotic.platform.reader import decode_run, read_recording
-
-    run = decode_run(read_recording(recording))
+    run = _decoded(recording)
     out: dict[str, list[float]] = {}
     first: dict[str, float] = {}
     for rid, plans in run.data.plans.items():
@@ -193,11 +201,10 @@ def false_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
     from shapely.geometry import Polygon
 
     from nrobotic.planner.scenario import load_scenario
-    from nrobotic.platform.reader import decode_run, read_recording
 
     hidden = [o.geometry().buffer(0.5) for o in load_scenario(_scenario_path(scenario))
               .hidden_obstacles]
-    last = decode_run(read_recording(recording)).data.map
+    last = _decoded(recording).data.map
     out = []
     for o in [] if last is None else last.obstacles:
         g = Polygon(o.polygon)

@@ -1897,8 +1897,9 @@ class RobotAgent:
         hit &= self._lane_dashes_kept(dashes)
         if not hit.any():
             return
-        into = shapely.union_all(dashes[hit])
-        crossings = [(g, u) for g, u in self.lanes.crossings(ahead) if g.intersects(into)]
+        into = dashes[hit]
+        crossings = [(g, u) for g, u in self.lanes.crossings(ahead)
+                     if shapely.intersects(g, into).any()]
         if self._back_where_lanes_turned_it(crossings):
             return
         self._last_lane_plan = t

@@ -48,10 +48,10 @@ class Lanes:
         self._pts = np.zeros((0, 4))
         self._cache: tuple[tuple[int, object, float, float], list[Polygon]] | None = None
         self._array: tuple[list[Polygon], npt.NDArray[np.object_]] | None = None
-        # key, the strips, the heading of each that is a straight lane in a corridor
-        # (else None), and each one's heading
-        self._strips: tuple[tuple[int, object], list[Polygon], list[Array | None],
-                            list[Array]] | None = None
+        # key, the strips, each one's heading, and whether it is a straight lane in a
+        # corridor
+        self._strips: tuple[tuple[int, object], list[Polygon], list[Array],
+                            list[bool]] | None = None
         self._walls: BaseGeometry | None = None
         self._walls_key: object = None
         self._far = 0.0
@@ -213,8 +213,8 @@ class Lanes:
         key = (len(self._pts), self._walls_key)
         if self._strips is None or self._strips[0] != key:
             whole = self._lanes(1.0, math.inf)
-            self._strips = (key, [g for g, _, _ in whole],
-                            [u if on else None for _, u, on in whole], [u for _, u, _ in whole])
+            self._strips = (key, [g for g, _, _ in whole], [u for _, u, _ in whole],
+                            [on for _, _, on in whole])
         return self._strips[1]
 
     def crossings(self, line: LineString) -> list[tuple[Polygon, Array]]:
@@ -222,7 +222,7 @@ class Lanes:
         lane's (undirected) heading as a unit vector."""
         strips = self.strips()
         assert self._strips is not None
-        return [(s, u.copy()) for s, u in zip(strips, self._strips[3], strict=True)
+        return [(s, u.copy()) for s, u in zip(strips, self._strips[2], strict=True)
                 if s.intersects(line)]
 
     def heading_at(self, x: float, y: float) -> Array | None:
@@ -232,8 +232,8 @@ class Lanes:
         strips = self.strips()
         assert self._strips is not None
         p = Point(x, y)
-        for strip, u in zip(strips, self._strips[2], strict=True):
-            if u is not None and strip.covers(p):
+        for strip, u, corridor in zip(strips, self._strips[2], self._strips[3], strict=True):
+            if corridor and strip.covers(p):
                 return u.copy()
         return None
 
