@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon
@@ -1007,6 +1008,44 @@ def test_a_robot_back_at_a_lane_it_was_turned_from_crosses_it_from_anywhere_that
     finally:
         sim.close()
 
+
+
+def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_them() -> None:
+    """A lane runs along the one aisle between start and goal: keeping out of it means
+    going round the shelves (75 m against 50 m). That plan is taken while it is no
+    longer than a path crossing the lanes anywhere plus ``lane_detour_per_m`` for each
+    metre of that path in the lane's dashes (here about 30 m) plus ``lane_detour_m``;
+    beyond, the robot plans as if there were no lanes (traced: a robot held for another
+    took a 144 m plan round the lanes where 37 m, crossing one lane, would do)."""
+    scn = parse_scenario({
+        "name": "aisle", "bounds": [0, 0, 60, 40],
+        "obstacles": [{"polygon": [[10, 0], [50, 0], [50, 13], [10, 13]]},
+                      {"polygon": [[10, 17], [50, 17], [50, 30], [10, 30]]}],
+        "robots": [{"id": "r", "start": [5, 15], "radius": 0.8, "max_speed": 4.0}],
+        "missions": [{"robot": "r", "goal": [55, 15]}],
+    })
+
+    def first_plan(**opts: float) -> npt.NDArray[np.float64]:
+        sim = Sim(scn)
+        (agent,) = sim.agents
+        agent.opts = agent.opts.model_copy(update=opts)
+        try:
+            for x in range(5, 56):
+                agent.lanes.add(float(x), 15.0, 3.0, 0.0, 1.5)
+            for _ in range(20):
+                sim.step()
+                if agent.path is not None:
+                    return agent.path
+            raise AssertionError("no plan")
+        finally:
+            sim.close()
+
+    default = first_plan()
+    assert default[:, 1].max() > 29.0  # round the north shelf
+    assert 70.0 < path_length(default) < 85.0
+    along = first_plan(lane_detour_per_m=0.0)  # 10 m more than crossing the lanes
+    assert along[:, 1].max() < 17.0 and path_length(along) < 52.0  # along the aisle
+    assert first_plan(lane_detour_per_m=0.0, lane_detour_m=math.inf)[:, 1].max() > 29.0
 
 
 def test_a_robot_standing_while_it_plans_is_not_held_for_by_its_old_path() -> None:

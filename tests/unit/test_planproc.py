@@ -12,15 +12,18 @@ import textwrap
 import time
 from collections.abc import Callable
 from concurrent.futures import CancelledError
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from shapely.geometry import box
+import shapely
+from shapely.geometry import LineString, box
 
 from nrobotic.messages import Event, Mission, decode
 from nrobotic.planner.scenario import load_scenario
+from nrobotic.planner.world import path_length
 from nrobotic.platform.mapservice import GlobalMap
 from nrobotic.robots.planproc import PlannerProcess, PlanRequest, WorkerGone, solve
 
@@ -91,6 +94,38 @@ def test_a_plan_made_in_the_worker_is_the_plan_the_request_asks_for() -> None:
         assert pool.submit(solve, walled).result(timeout=60) is None
     finally:
         pool.shutdown()
+
+
+def test_a_way_round_the_lanes_much_longer_than_crossing_them_is_not_taken() -> None:
+    # a lane across the whole map but for a gap at its west end, between start and goal
+    lane = box(5.0, 50.0, 100.0, 52.0)
+    radius = 0.8 + 0.3
+    both = ((radius, ()), (radius, ()))
+    req = _request(attempts=both, lanes=(lane,), keep_lanes=(True, False))
+    found = solve(req)
+    assert found is not None and found[1] == 0  # no limit: the way round is taken
+    assert not shapely.intersects(LineString(found[0]), lane)
+    round_m = path_length(found[0])
+    crossing = solve(_request(attempts=both[:1]))
+    assert crossing is not None
+    straight_m = path_length(crossing[0])
+    assert round_m > straight_m + 10.0
+    # allowed 5 m more than a path crossing the lane: the next attempt (crossing it)
+    limited = solve(replace(req, lane_detour=(0.0, 5.0)))
+    assert limited is not None and limited[1] == 1
+    assert shapely.intersects(LineString(limited[0]), lane)
+    assert path_length(limited[0]) < round_m - 5.0
+    # allowed enough: the way round
+    enough = solve(replace(req, lane_detour=(0.0, round_m - straight_m + 5.0)))
+    assert enough is not None and enough[1] == 0
+    # or per metre in the lane: the straight path runs 2.8 m in it
+    for per_m, attempt in ((10.0, 0), (3.0, 1)):
+        by_metre = solve(replace(req, lane_detour=(per_m, 0.0)))
+        assert by_metre is not None and by_metre[1] == attempt, per_m
+    # every attempt keeping out of the lanes (a plan to cross them through their gaps):
+    # none is taken
+    assert solve(replace(req, keep_lanes=(True, True), lane_detour=(0.0, 5.0))) is None
+    assert solve(replace(req, keep_lanes=(True, True))) is not None
 
 
 def test_a_worker_that_dies_fails_its_call_and_a_new_one_takes_the_next() -> None:

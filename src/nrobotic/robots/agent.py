@@ -184,6 +184,19 @@ class AgentOptions(BaseModel):
         "was adopted in its mission, sent elsewhere by another plan since, plans no more "
         "to cross the lanes there (0: off), m",
     )
+    lane_detour_per_m: float = Field(
+        default=3.0, ge=0,
+        description="a plan keeping out of the lanes is taken only if it is no longer "
+        "than a quick path crossing them anywhere, plus this many metres for each metre "
+        "of that path inside the lanes' dashes, plus lane_detour_m; else the robot plans "
+        "as if there were no lanes or, planning to cross them through their gaps, keeps "
+        "its path",
+    )
+    lane_detour_m: float = Field(
+        default=10.0, ge=0,
+        description="see lane_detour_per_m (inf: a plan keeping out of the lanes is taken "
+        "whatever its length), metres",
+    )
     lane_extend: bool = Field(
         default=True,
         description="a straight lane in a corridor (known obstacles on both sides) goes on "
@@ -824,11 +837,13 @@ class RobotAgent:
         ]
         if keep_out is not None:
             attempts = [(r, [*extra, *keep_out]) for r, extra in attempts[:2]]
+        keep_lanes = [False] * len(attempts)
         if lanes_only:
-            attempts = [(r, [*extra, *lanes]) for r, extra in attempts[:2]]
+            attempts, keep_lanes = attempts[:2], [True, True]
         elif lanes:
             # first a path that only crosses the lanes of moving objects
-            attempts = [(attempts[0][0], [*attempts[0][1], *lanes]), *attempts]
+            attempts, keep_lanes = [attempts[0], *attempts], [True, *keep_lanes]
+        per_m, metres = self.opts.lane_detour_per_m, self.opts.lane_detour_m
         budget = self.opts.plan_time_limit_s
         if on_the_move or tentative:
             budget = min(budget, self.opts.reactive_plan_s / self.clock.scale)
@@ -836,7 +851,8 @@ class RobotAgent:
             attempts=tuple((r, tuple(extra)) for r, extra in attempts),
             map_msg=self.map_msg, sensed=tuple(self.sensed), start=self.position, goal=goal,
             budget_s=budget, planner=self.opts.planner, seed=self.opts.seed + self.plan_no,
-            start_slack=self.start_slack,
+            start_slack=self.start_slack, lanes=tuple(lanes), keep_lanes=tuple(keep_lanes),
+            lane_detour=None if math.isinf(metres) else (per_m, metres),
         )
         return _PlanJob(
             reason=reason,

@@ -33,13 +33,15 @@ from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
-from shapely.geometry import Point, Polygon
+import shapely
+from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
 
 from nrobotic.messages import MapMsg
 from nrobotic.planner import make_planner
-from nrobotic.planner.world import World
+from nrobotic.planner.roadmap import roadmap_paths, shortcut, tighten
+from nrobotic.planner.world import World, path_length
 from nrobotic.platform.mapservice import world_from_map
 
 Array = npt.NDArray[np.float64]
@@ -67,10 +69,23 @@ class PlanRequest:
     seed: int
     #: how far a start inside an inflated margin may be moved out to a free point, m
     start_slack: float
+    #: the dashes of the lanes of moving objects, kept out of by the attempts marked in
+    #: ``keep_lanes`` (one flag per attempt; none marked if it is shorter)
+    lanes: tuple[BaseGeometry, ...] = ()
+    keep_lanes: tuple[bool, ...] = ()
+    #: (per metre, metres): a path keeping out of the lanes is taken only if it is no
+    #: longer than a quick path of the same attempt crossing the lanes anywhere, plus
+    #: per metre times that path's length inside the dashes, plus metres
+    #: (None: whatever its length)
+    lane_detour: tuple[float, float] | None = None
 
-    def world(self, attempt: int) -> World:
+    def keeps_lanes(self, attempt: int) -> bool:
+        return attempt < len(self.keep_lanes) and self.keep_lanes[attempt]
+
+    def world(self, attempt: int, lanes: bool = True) -> World:
         radius, extra = self.attempts[attempt]
-        return world_from_map(self.map_msg, radius, [*self.sensed, *extra])
+        kept = self.lanes if lanes and self.keeps_lanes(attempt) else ()
+        return world_from_map(self.map_msg, radius, [*self.sensed, *extra, *kept])
 
 
 def free_start(world: World, p: Array, slack: float) -> Array | None:
@@ -90,8 +105,34 @@ def free_start(world: World, p: Array, slack: float) -> Array | None:
     return q if world.points_free(q[None])[0] else None
 
 
+def coarse_path(world: World, start: Array, goal: Array) -> Array | None:
+    """A quick path from ``start`` to ``goal`` in ``world`` (the planners' seed through
+    the free space's triangulation, shortcut by line of sight and tightened: within a
+    few per cent of the shortest), None if there is none."""
+    paths = roadmap_paths(world, start, goal)
+    if not paths:
+        return None
+    return tighten(world, shortcut(world, paths[0]))
+
+
+def lane_detour_allowed(req: PlanRequest, attempt: int) -> float | None:
+    """How long a path keeping out of the lanes ``attempt`` may be (``lane_detour``;
+    None: whatever its length)."""
+    if req.lane_detour is None or not req.keeps_lanes(attempt) or not req.lanes:
+        return None
+    per_m, metres = req.lane_detour
+    crossing = req.world(attempt, lanes=False)
+    start = free_start(crossing, req.start, req.start_slack)
+    coarse = None if start is None else coarse_path(crossing, start, req.goal)
+    if coarse is None:
+        return None
+    inside = shapely.intersection(LineString(coarse), shapely.union_all(req.lanes)).length
+    return path_length(coarse) + per_m * float(inside) + metres
+
+
 def solve(req: PlanRequest) -> Solved | None:
-    """The plan of ``req`` (None if no attempt finds one)."""
+    """The plan of ``req`` (None if no attempt finds one, or only a path keeping out of
+    the lanes that ``lane_detour`` finds too long)."""
     t0 = time.perf_counter()
     goal = req.goal
     for i in range(len(req.attempts)):
@@ -107,6 +148,9 @@ def solve(req: PlanRequest) -> Solved | None:
             pts = np.asarray(res.path, dtype=float)
             if np.linalg.norm(pts[0] - req.start) > 1e-9:
                 pts = np.vstack([req.start, pts])
+            allowed = lane_detour_allowed(req, i)
+            if allowed is not None and path_length(pts) > allowed:
+                continue  # a long way round the lanes: the next attempt crosses them
             return pts, i, res.planner, (time.perf_counter() - t0) * 1e3
     return None
 
