@@ -21,8 +21,10 @@ For each scenario (a bundled name or a JSON file):
   summaries; with their recordings, also what the plans after each mission's first
   added to the robots' ways, by the kind of their reason (``plan_extra_m_by_reason``:
   where the distance over the first plan's went), the robots' yields by the kind
-  of their reason (``yields_by_reason``), and the false objects: discovered objects on
-  the last map that lie on no hidden object of the scenario (``false_objects``).
+  of their reason (``yields_by_reason``), the false objects: discovered objects on
+  the last map that lie on no hidden object of the scenario (``false_objects``), and
+  the objects robots reported gone, each with whether it lay on a hidden object
+  (``cleared_objects``; ``cleared_objects_on_hidden`` in the totals).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -192,11 +194,30 @@ def plan_extras(
     return out, first, dict(yields.most_common())
 
 
+def cleared_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
+    """The discovered objects robots reported gone (they saw free space through them),
+    each with whether its outline lies on one of the scenario's hidden objects (within
+    0.5 m: a real object taken off the map, found again only when sensed again)."""
+    from shapely.geometry import Polygon
+
+    from nrobotic.planner.scenario import load_scenario
+
+    hidden = [o.geometry().buffer(0.5) for o in load_scenario(_scenario_path(scenario))
+              .hidden_obstacles]
+    out = []
+    for r in _decoded(recording).reports:
+        if r.clears:
+            g = Polygon(r.polygon)
+            out.append({"id": r.clears, "by": r.robot_id, "stamp_s": round(r.stamp_ns / 1e9, 1),
+                        "on_hidden": any(g.intersects(h) for h in hidden)})
+    return out
+
+
 def false_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
     """The discovered objects on the run's last map that lie on none of the scenario's
-    hidden objects (within 0.5 m): a moving object or noise reported as a static one.
-    Nothing takes a discovered object off the map, so robots plan round it for the rest
-    of the run."""
+    hidden objects (within 0.5 m): a moving object or noise reported as a static one,
+    which robots plan round until one of them sees free space through it and it is
+    taken off the map (``cleared_objects``)."""
     import shapely
     from shapely.geometry import Polygon
 
@@ -247,6 +268,7 @@ def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
             run["plan_extra_m"] = extras
             run["yields"] = yields
             run["false_objects"] = false_objects(recordings[0], str(summary["scenario"]))
+            run["cleared_objects"] = cleared_objects(recordings[0], str(summary["scenario"]))
             # the robots' distances: the optimum, the first plans over it, what the
             # plans after added, and what was driven off the paths
             rr = [r for r in summary["robots"] if r["id"] in first and r.get("distance")
@@ -434,6 +456,10 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
             tot["false_objects"] = sum(len(f) for f in found)
             tot["runs_with_false_objects"] = sum(1 for f in found if f)
             tot["runs_checked_for_false_objects"] = len(found)
+        gone = [c for run in entries for c in run.get("cleared_objects", [])]
+        if any("cleared_objects" in run for run in entries):
+            tot["cleared_objects"] = len(gone)
+            tot["cleared_objects_on_hidden"] = sum(1 for c in gone if c["on_hidden"])
         splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
         if splits:
             tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)

@@ -31,6 +31,7 @@ EventKind = Literal[
     "failed",
     "cancelled",
     "obstacle_reported",
+    "obstacle_cleared",
 ]
 
 
@@ -101,6 +102,15 @@ class ObstacleReport(Message):
     points: int = Field(default=0, description="sensor returns behind the estimate")
     x: float = Field(default=0.0, description="where the robot stood")
     y: float = 0.0
+    clears: str = Field(
+        default="",
+        description="the id of a discovered obstacle to take off the map: the robot's "
+        "sensors saw free space through it (``polygon`` is its outline as the robot knew "
+        "it); empty: an object the robot discovered",
+    )
+    map_version: int = Field(
+        default=0, description="the map version the robot knew the obstacle from (clears)"
+    )
 
 
 class MoverTrack(BaseModel):

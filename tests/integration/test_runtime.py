@@ -23,7 +23,7 @@ from shapely.geometry import Polygon
 
 from nrobotic.bus import Endpoints, ZenohBus
 from nrobotic.keys import Keys
-from nrobotic.messages import Event, MapMsg, Pose, decode
+from nrobotic.messages import Event, MapMsg, Pose, ReplanRequest, decode
 from nrobotic.platform.reader import read_recording
 from nrobotic.platform.rundata import contact_lines
 
@@ -207,15 +207,22 @@ def test_robot_replans_when_another_robot_finds_an_object_on_its_path(relay: Fle
     assert slow.returncode == 0, slow.stderr
     wait_for(lambda: any(e.robot_id == "slow" and e.kind == "planned" for e in relay.events),
              30, "the slow robot's first plan")
+    requests: list[ReplanRequest] = []
+    relay.bus.subscribe(relay.keys.replan("slow"),
+                        lambda _k, p: requests.append(decode(ReplanRequest, p)))
     scout = relay.cli("mission", "submit", "--goal", "57,15", "--robot", "scout", "--wait")
     assert scout.returncode == 0, scout.stderr
 
     def asked() -> list[Event]:
+        # on the request, or on the new map itself when it came first: the coordinator
+        # publishes the map, then the request, and a control tick between the two
+        # replans on the map and drops the request as made on that map already
         with relay.lock:
             return [e for e in relay.events if e.robot_id == "slow" and e.kind == "replanning"
-                    and "crosses your path" in e.reason]
+                    and ("crosses your path" in e.reason or "came onto the path" in e.reason)]
 
     wait_for(lambda: bool(asked()), 30, "the slow robot's replan on request")
+    assert requests and requests[0].reason.endswith("crosses your path")
     first = asked()[0]
     # it replanned well before it got there (the scout saw one face of the box only, so
     # the slow robot may still find more of it later and stop for that itself)

@@ -1048,6 +1048,44 @@ def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_t
     assert first_plan(lane_detour_per_m=0.0, lane_detour_m=math.inf)[:, 1].max() > 29.0
 
 
+def test_a_false_object_seen_through_is_cleared_and_a_real_one_is_not() -> None:
+    """Two discovered objects lie beside a robot's way: one on nothing (a moving
+    object's returns taken for a static object's), one an outline larger than the real
+    (hidden) object under it. Driving past, the robot sees free space through the
+    first, reports it gone and the coordinator takes it off the map; under the second
+    its sensors meet the object, and it stays. With ``clear_after_s`` 0 both stay."""
+    from nrobotic.messages import ObstacleReport
+
+    scn = parse_scenario({
+        "name": "past", "bounds": [0, 0, 50, 30],
+        "hidden_obstacles": [{"polygon": [[30, 16.5], [32, 16.5], [32, 18.5], [30, 18.5]]}],
+        "robots": [{"id": "r", "start": [5, 15], "radius": 0.5, "max_speed": 2.0}],
+        "missions": [{"robot": "r", "goal": [45, 15]}],
+    })
+
+    def drive(clear_after_s: float) -> tuple[set[str], list[str]]:
+        sim = Sim(scn)
+        (agent,) = sim.agents
+        agent.opts = agent.opts.model_copy(update={"clear_after_s": clear_after_s})
+        try:
+            for x0, y0, x1, y1 in ((20, 16.5, 23, 18.5), (29.5, 16, 32.5, 19)):
+                sim.bus.put(sim.keys.obstacle_reports, encode(ObstacleReport(
+                    stamp_ns=sim.clock.now_ns(), robot_id="other",
+                    polygon=[(x0, y0), (x1, y0), (x1, y1), (x0, y1)])))
+            summary = sim.run(120)
+            assert summary["ok"] is True
+            left = {o.id for o in sim.coord.map.obstacles.values() if o.source == "discovered"}
+            cleared = [e.detail["obstacle"] for e in sim.data.events.get("r", [])
+                       if e.kind == "obstacle_cleared"]
+            assert set(sim.data.cleared) == set(cleared)  # the run's picture shows it
+            return left, cleared
+        finally:
+            sim.close()
+
+    assert drive(2.0) == ({"D2"}, ["D1"])
+    assert drive(0.0) == ({"D1", "D2"}, [])
+
+
 def test_a_robot_standing_while_it_plans_is_not_held_for_by_its_old_path() -> None:
     """A higher-priority robot whose path crosses ours ahead is held for while it drives,
     or brakes while it plans; standing while it plans (its path about to be replaced),

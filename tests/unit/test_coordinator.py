@@ -219,6 +219,40 @@ def test_reports_merge_into_one_growing_obstacle(setup: tuple[MemoryBus, Coordin
     assert decode(MapMsg, raw).version == maps(bus)[-1].version
 
 
+def test_a_discovered_obstacle_seen_through_is_cleared_unless_it_grew_since(
+    setup: tuple[MemoryBus, Coordinator],
+) -> None:
+    bus, coord = setup
+    report(bus, [(5, 40), (8, 40), (8, 43), (5, 43)])
+    report(bus, [(40, 5), (42, 5), (42, 7), (40, 7)])
+    m = maps(bus)[-1]
+    d1, d2 = (o for o in m.obstacles if o.source == "discovered")
+
+    def clear(oid: str, version: int, robot: str = "b") -> None:
+        bus.put(KEYS.obstacle_reports, encode(ObstacleReport(
+            stamp_ns=4, robot_id=robot, polygon=[(0, 0), (1, 0), (1, 1)], clears=oid,
+            map_version=version)))
+
+    # D2 grows after the version the clearing robot knew: its clear is refused
+    v_known = m.version
+    report(bus, [(41, 6), (44, 6), (44, 9), (41, 9)])
+    clear(d2.id, v_known)
+    assert any(f"clears '{d2.id}': its outline changed" in line for line in coord.log)
+    clear("box", v_known)
+    assert any("a known obstacle is never cleared" in line for line in coord.log)
+    clear("D99", v_known)
+    assert any("'D99': no such obstacle" in line for line in coord.log)
+    v = maps(bus)[-1].version
+    assert coord.map.version == v  # none of them changed the map
+    clear(d1.id, v_known)
+    after = maps(bus)[-1]
+    assert after.version == v + 1
+    assert {o.id for o in after.obstacles} == {"box", d2.id}
+    # a report there later is a new obstacle
+    report(bus, [(5, 40), (8, 40), (8, 43), (5, 43)])
+    assert len([o for o in maps(bus)[-1].obstacles if o.source == "discovered"]) == 2
+
+
 @pytest.mark.parametrize(
     ("poly", "why"),
     [

@@ -162,3 +162,32 @@ def test_false_objects_are_the_discovered_ones_on_no_hidden_object(tmp_path: Pat
     found = _bench().false_objects(path, "warehouse6")
     assert [f["id"] for f in found] == ["D4"]
     assert found[0]["bounds"] == [50.0, 36.0, 51.0, 37.0] and found[0]["reported_by"] == ["r1"]
+
+
+def test_cleared_objects_are_the_reports_of_objects_gone_and_whether_one_was_real(
+    tmp_path: Path,
+) -> None:
+    """Reports that clear a discovered object are listed, each marked by whether its
+    outline lay on one of the scenario's hidden objects; reports of objects found are not."""
+    from nrobotic.messages import ObstacleReport
+
+    keys, clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
+    scenario = parse_scenario({"name": "x", "bounds": [0, 0, 120, 72], "obstacles": []})
+    bus = MemoryBus()
+    path = tmp_path / "run.mcap"
+    writer = RecordingWriter(path, run_metadata("t", "nrobotic/**", clock, scenario))
+    rec = Recorder(bus, writer, clock)  # type: ignore[arg-type]
+    rec.start()
+    square = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    # warehouse6's pallet1 is 29-33 x 18-22; (50, 36) lies in the main aisle
+    for x, y, clears in ((50, 36, ""), (50, 36, "D1"), (30, 19, "D2")):
+        bus.put(keys.obstacle_reports, encode(ObstacleReport(
+            stamp_ns=clock.now_ns(), robot_id="r2",
+            polygon=[(x + a, y + b) for a, b in square], clears=clears, map_version=3)))
+        clock.advance(0.1)
+        rec.pump()
+    rec.stop()
+    writer.close()
+    gone = _bench().cleared_objects(path, "warehouse6")
+    assert [(c["id"], c["by"], c["on_hidden"]) for c in gone] == [
+        ("D1", "r2", False), ("D2", "r2", True)]

@@ -22,7 +22,7 @@ from nrobotic.messages import (
 )
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.coordinator import Coordinator
-from nrobotic.platform.mapservice import GlobalMap
+from nrobotic.platform.mapservice import GlobalMap, ReportRejected
 from nrobotic.platform.store import MEMORY, StateError, Store, restore_map
 from nrobotic.robots.agent import RobotAgent
 
@@ -68,6 +68,13 @@ def test_missions_map_and_poses_survive_a_reopen(tmp_path: Path) -> None:
     again = GlobalMap.from_scenario(parse_scenario(SCENARIO))
     restore_map(again, snap.map)
     assert again.message(0) == gm.message(0)
+    # a robot that knew the restored version can clear what it held; one before cannot
+    gone = ObstacleReport(stamp_ns=2, robot_id="a", polygon=[(5, 5), (8, 5), (8, 8)],
+                          clears="D1", map_version=1)
+    with pytest.raises(ReportRejected, match="changed at map version 2"):
+        again.clear(gone)
+    assert again.clear(gone.model_copy(update={"map_version": 2})).cleared
+    assert "D1" not in again.obstacles and again.version == 3
     assert (snap.poses["a"].x, snap.poses["a"].y) == (1, 2)
     con = sqlite3.connect(db)
     try:

@@ -322,14 +322,18 @@ class Coordinator:
             return
         with self.lock:
             try:
-                change = self.map.merge(report)
+                change = self.map.clear(report) if report.clears else self.map.merge(report)
             except ReportRejected as err:
                 self.log.append(f"obstacle report from {report.robot_id} rejected: {err}")
                 return
             if self.store is not None:
                 self.store.save_map(self.map)
             version = self.map.version
-            crossing = self._robots_crossing(change.geometry, exclude=report.robot_id)
+            crossing = [] if change.cleared else self._robots_crossing(
+                change.geometry, exclude=report.robot_id)
+            if change.cleared:
+                self.log.append(f"obstacle {change.obstacle_id} cleared by {report.robot_id}: "
+                                "its sensors saw free space through it")
         self.publish_map()
         for rid in crossing:
             req = ReplanRequest(

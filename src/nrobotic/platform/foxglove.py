@@ -14,7 +14,8 @@ recorded message the :class:`FoxgloveViews` of the recorder adds:
 - ``/foxglove/<fleet>/robots/<id>/path`` (PosesInFrame): each planned path;
 - ``/foxglove/<fleet>/robots/<id>/scan/ultrasonic`` and ``.../infrared``
   (LaserScan): each scan, one per sensor kind;
-- ``/foxglove/<fleet>/obstacles/reports`` (SceneUpdate): each obstacle report;
+- ``/foxglove/<fleet>/obstacles/reports`` (SceneUpdate): each obstacle report (grey
+  when it reports a discovered object gone);
 - ``/foxglove/<fleet>/missions`` (SceneUpdate): mission goals, coloured by state;
 - ``/foxglove/<fleet>/log`` (Log): events, mission states, mission requests,
   replan requests, robots appearing and disappearing.
@@ -253,8 +254,13 @@ def laser_scans(s: Scan) -> dict[str, Json]:
 
 
 def report_scene(r: ObstacleReport) -> Json:
-    ent = _entity(f"{r.robot_id}-{r.seq}", r.stamp_ns, lines=[_line(list(r.polygon), ORANGE)],
-                  metadata={"robot": r.robot_id, "points": str(r.points)})
+    """An obstacle report's outline: orange for an object found, grey for one a robot
+    reports gone (``clears``)."""
+    meta = {"robot": r.robot_id, "points": str(r.points)}
+    if r.clears:
+        meta["clears"] = r.clears
+    ent = _entity(f"{r.robot_id}-{r.seq}", r.stamp_ns,
+                  lines=[_line(list(r.polygon), GREY if r.clears else ORANGE)], metadata=meta)
     return _scene(ent)
 
 

@@ -146,6 +146,7 @@ def run_report(run: Run) -> dict[str, Any] | None:
                        for a in run.liveliness],
         "replan_requests": len(run.replans),
         "obstacle_reports": len(run.reports),
+        "obstacles_cleared": sum(1 for r in run.reports if r.clears),
         "map_version": d.map.version if d.map else None,
         "discovered_obstacles": sum(1 for o in d.map.obstacles if o.source == "discovered")
         if d.map else 0,
@@ -269,7 +270,8 @@ def render_text(rep: dict[str, Any]) -> Any:
         f"liveliness: {sum(a['alive'] for a in alive)} appeared, "
         f"{sum(not a['alive'] for a in alive)} disappeared",
         f"map: version {_fmt(run['map_version'])}, {run['discovered_obstacles']} discovered "
-        f"obstacles, {run['obstacle_reports']} obstacle reports, "
+        f"obstacles, {run['obstacle_reports']} obstacle reports "
+        f"({run['obstacles_cleared']} of them objects seen gone), "
         f"{run['replan_requests']} replan requests",
     ]
     lines += [f"note: {n}" for n in run["notes"]]

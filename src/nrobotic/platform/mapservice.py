@@ -3,7 +3,9 @@
 Obstacle reports are validated (a bad polygon is rejected with a reason) and
 merged: a report that overlaps, or comes within ``merge_distance`` of, a
 discovered obstacle grows that obstacle (the union of both, or its convex hull
-when the union falls apart); otherwise it becomes a new obstacle. Every change
+when the union falls apart); otherwise it becomes a new obstacle. A report that
+``clears`` a discovered obstacle (a robot saw free space through it) takes it off
+the map, unless it grew since the map version the robot knew it from. Every change
 bumps the version.
 """
 
@@ -33,6 +35,8 @@ class MapChange:
     obstacle_id: str
     geometry: BaseGeometry
     created: bool
+    #: taken off the map (``geometry`` is the outline it had)
+    cleared: bool = False
 
 
 @dataclass
@@ -42,6 +46,8 @@ class GlobalMap:
     version: int = 1
     merge_distance: float = 0.5
     _geoms: dict[str, BaseGeometry] = field(default_factory=dict)
+    #: the version at which each obstacle got its outline
+    _since: dict[str, int] = field(default_factory=dict)
     _next: int = 1
 
     @classmethod
@@ -60,6 +66,7 @@ class GlobalMap:
             id=oid, polygon=shell, holes=holes, source=source, reported_by=by
         )
         self._geoms[oid] = geom
+        self._since[oid] = self.version + 1
 
     def validate(self, report: ObstacleReport) -> Polygon:
         pts = report.polygon
@@ -80,6 +87,27 @@ class GlobalMap:
         if poly.area > 0.25 * area.area:
             raise ReportRejected("polygon covers more than a quarter of the map")
         return poly
+
+    def clear(self, report: ObstacleReport) -> MapChange:
+        """Take the obstacle ``report.clears`` off the map; raises :class:`ReportRejected`
+        (no such obstacle, a known one, or one that grew since ``report.map_version``).
+        Bumps the version."""
+        oid = report.clears
+        ob = self.obstacles.get(oid)
+        if ob is None:
+            raise ReportRejected(f"clears {oid!r}: no such obstacle on the map")
+        if ob.source != "discovered":
+            raise ReportRejected(f"clears {oid!r}: a known obstacle is never cleared")
+        if self._since[oid] > report.map_version:
+            raise ReportRejected(
+                f"clears {oid!r}: its outline changed at map version {self._since[oid]}, "
+                f"after version {report.map_version} that the robot knew it from"
+            )
+        geom = self._geoms.pop(oid)
+        del self.obstacles[oid]
+        del self._since[oid]
+        self.version += 1
+        return MapChange(oid, geom, created=False, cleared=True)
 
     def merge(self, report: ObstacleReport) -> MapChange:
         """Merge a report; raises :class:`ReportRejected`. Bumps the version."""
@@ -104,6 +132,7 @@ class GlobalMap:
                 by = sorted({*by, *self.obstacles[other].reported_by})
                 del self.obstacles[other]
                 del self._geoms[other]
+                del self._since[other]
             self._add(oid, merged, "discovered", by)
             created = False
         else:

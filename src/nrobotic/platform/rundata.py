@@ -37,6 +37,9 @@ class RunData:
     events: dict[str, list[Event]] = field(default_factory=dict)
     missions: dict[str, Mission] = field(default_factory=dict)
     map: MapMsg | None = None
+    #: outlines of discovered obstacles taken off the map (robots saw free space
+    #: through them), by id
+    cleared: dict[str, BaseGeometry] = field(default_factory=dict)
 
     def add_pose(self, p: Pose) -> None:
         self.trails.setdefault(p.robot_id, []).append((p.stamp_ns, p.x, p.y, p.radius))
@@ -54,6 +57,16 @@ class RunData:
 
     def add_map(self, m: MapMsg) -> None:
         if self.map is None or m.version >= self.map.version:
+            if self.map is not None:
+                # gone, and not merged into one still there
+                now = [Polygon(o.polygon, o.holes) for o in m.obstacles
+                       if o.source == "discovered"]
+                ids = {o.id for o in m.obstacles}
+                for o in self.map.obstacles:
+                    g = Polygon(o.polygon, o.holes)
+                    if o.source == "discovered" and o.id not in ids and not any(
+                            g.intersects(n) for n in now):
+                        self.cleared[o.id] = g
             self.map = m
 
     def all_missions_done(self, ids: list[str]) -> bool:

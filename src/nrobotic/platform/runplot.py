@@ -1,7 +1,8 @@
 """A picture of a run, like the paper's Figures 10 and 11.
 
 Known obstacles grey, hidden ones (ground truth) hatched, what the robots
-discovered outlined red; each robot's trail solid, each of its plans dashed in
+discovered outlined red (dashed, unfilled: taken off the map again, a robot having
+seen free space through it); each robot's trail solid, each of its plans dashed in
 turn (first plan blue, replans warmer), start and goal marked.
 """
 
@@ -52,6 +53,8 @@ def plot_run(scenario: Scenario, data: RunData, out: Path, title: str | None = N
     draw_scenario(ax, scenario)
     for g in discovered(data):
         _fill(ax, g, facecolor=(1, 0, 0, 0.15), edgecolor="red", lw=1.5, zorder=2)
+    for g in data.cleared.values():
+        _fill(ax, g, facecolor="none", edgecolor="red", lw=1.0, ls="--", zorder=2)
     for k, spec in enumerate(scenario.fleet()):
         colour = ROBOT_COLOURS[k % len(ROBOT_COLOURS)]
         for j, plan in enumerate(data.plans.get(spec.id, [])):
@@ -66,7 +69,8 @@ def plot_run(scenario: Scenario, data: RunData, out: Path, title: str | None = N
         ax.plot(*spec.start, marker="o", color=colour, zorder=5)
     for m in data.missions.values():
         ax.plot(*m.goal, marker="*", ms=12, color="black", zorder=5)
-    ax.set_title(title or f"{scenario.name}: trails (solid), plans (dashed), discovered (red)")
+    ax.set_title(title or f"{scenario.name}: trails (solid), plans (dashed), discovered (red; "
+                 "dashed: cleared)")
     if scenario.fleet():
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     fig.tight_layout()

@@ -227,3 +227,5 @@ def restore_map(gmap: GlobalMap, state: MapState) -> None:
     gmap._geoms = {o.id: Polygon(o.polygon, o.holes) for o in state.obstacles}
     gmap.version = state.version
     gmap._next = state.next_id
+    # when each got its outline is not stored: a robot must know this version to clear one
+    gmap._since = {o.id: state.version for o in state.obstacles}

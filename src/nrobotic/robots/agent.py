@@ -42,6 +42,7 @@ from nrobotic.bus import Bus, Handle
 from nrobotic.config import ManualClock, SimClock
 from nrobotic.keys import Keys
 from nrobotic.messages import (
+    Coord,
     Event,
     EventKind,
     MapMsg,
@@ -90,11 +91,31 @@ from nrobotic.robots.planproc import (
     solve,
     warm,
 )
-from nrobotic.robots.sensors import InfraredOptions, SensorSuite, Sweep, UltrasonicOptions
+from nrobotic.robots.sensors import (
+    Hits,
+    InfraredOptions,
+    SensorSuite,
+    Sweep,
+    UltrasonicOptions,
+)
 
 #: the messages robots send about themselves (each names its robot_id)
 _Sent = TypeVar("_Sent", Pose, PathMsg, MoversMsg)
 Array = npt.NDArray[np.float64]
+
+
+def inside_points(poly: Polygon, most: int = 400) -> Array:
+    """Points spread over ``poly``'s area, on a grid of at most ``most`` cells over its
+    bounds (at least its representative point)."""
+    x0, y0, x1, y1 = poly.bounds
+    step = max(math.sqrt(max((x1 - x0) * (y1 - y0), 1e-6) / most), 0.1)
+    xs = np.arange(x0 + step / 2, x1, step)
+    ys = np.arange(y0 + step / 2, y1, step)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    pts = pts[np.asarray(shapely.contains_xy(poly, pts[:, 0], pts[:, 1]), dtype=bool)]
+    rep = poly.representative_point()
+    return np.vstack([pts, [[rep.x, rep.y]]])
 
 
 class AgentOptions(BaseModel):
@@ -196,6 +217,17 @@ class AgentOptions(BaseModel):
         default=10.0, ge=0,
         description="see lane_detour_per_m (inf: a plan keeping out of the lanes is taken "
         "whatever its length), metres",
+    )
+    clear_after_s: float = Field(
+        default=2.0, ge=0,
+        description="a discovered object on the map that the robot's sensors see free "
+        "space through this long (clear_free_share of it, and no return inside it) is "
+        "reported gone and taken off the map (0: never), s",
+    )
+    clear_free_share: float = Field(
+        default=0.9, gt=0, le=1,
+        description="the share of a discovered object's area (less what lies in known "
+        "obstacles) the sensors must see free for clear_after_s",
     )
     lane_extend: bool = Field(
         default=True,
@@ -349,6 +381,14 @@ class RobotAgent:
         self._known_geom: BaseGeometry | None = None
         self.estimator = ObjectEstimator(self.map_geometry(), self.map_msg.bounds)
         self.sensed: list[Polygon] = []
+        #: discovered objects on the map seen through: id -> since when (simulated s)
+        self._seen_through: dict[str, float] = {}
+        self._last_through_check = -math.inf
+        #: reported gone: id -> its outline then (one that changed since is looked at again)
+        self._cleared: dict[str, list[Coord]] = {}
+        #: outlines of discovered objects taken off the map, for the sensing to drop
+        #: this robot's own reports there
+        self._gone: list[BaseGeometry] = []
         #: bumped whenever ``sensed`` changes (a merge keeps its length)
         self._sensed_version = 0
         self.others: dict[str, Other] = {}
@@ -466,6 +506,9 @@ class RobotAgent:
             return
         with self.lock:
             if msg.version > self.map_msg.version:
+                now = {o.id for o in msg.obstacles}
+                self._gone += [Polygon(o.polygon, o.holes) for o in self.map_msg.obstacles
+                               if o.source == "discovered" and o.id not in now]
                 self.map_msg = msg
                 self._map_geoms = None
                 self._known_geom = None
@@ -981,6 +1024,7 @@ class RobotAgent:
             self._publish_scan(sweep)
         if self._map_changed:
             self._map_changed = False
+            self._drop_gone()
             self.estimator.set_known([self.map_geometry(), *self.sensed])
         hits = sweep.hits()
         # a return the map explains, but nearer than the map (and the other robots)
@@ -1003,6 +1047,7 @@ class RobotAgent:
             lambda q: ~np.asarray(shapely.contains_xy(known, q[:, 0], q[:, 1]), dtype=bool),
         )
         self.free_space.add(t, cones, fresh_hits)
+        self._look_through_found(t, hits)
         # seen from where the robot has stood for a while, a static object's returns pile
         # up where they were: a return with no old one near it moves (an object crossing
         # a wide cone's face shows no free-space sign until it enters the next cone)
@@ -1042,6 +1087,76 @@ class RobotAgent:
         self.estimator.add(hits, t, discs if discs else None, explained=by_map | by_robots,
                            moving=shown_moving)
         return [e.geometry() for e in self.estimator.estimates(t)]
+
+    def _look_through_found(self, t: float, hits: Hits) -> None:
+        """Report gone the discovered objects on the map that the sensors have seen free
+        space through for ``clear_after_s``: ``clear_free_share`` of the object's area
+        (less what lies in known obstacles: a sensor never sees into those) in the free
+        space of the last sweeps, and no return of a sweep in it, checked every half
+        second. A real object under an outline gives returns on its face, inside the
+        outline, and its own area is never free. Why: a moving object's returns taken
+        for a static object's stayed on the map for the whole run (traced in recorded
+        warehouse6 runs: 22 such objects in the forklift's lane in 84 launches), and
+        robots went round them."""
+        if self.opts.clear_after_s <= 0 or t - self._last_through_check < 0.5:
+            return
+        self._last_through_check = t
+        here = Point(self.robot.x, self.robot.y)
+        reach = self.sensors.max_range + self.radius
+        surveyed = self._surveyed()
+        off_survey = ~np.asarray(
+            shapely.dwithin(surveyed, shapely.points(hits.points), 0.3), dtype=bool
+        ) if len(hits) else np.zeros(0, dtype=bool)
+        returns = hits.points[off_survey]
+        seen: dict[str, float] = {}
+        for o in self.map_msg.obstacles:
+            if o.source != "discovered" or self._cleared.get(o.id) == o.polygon:
+                continue
+            poly = Polygon(o.polygon, o.holes)
+            if poly.distance(here) > reach:
+                continue
+            pts = inside_points(poly)
+            pts = pts[~np.asarray(shapely.contains_xy(surveyed, pts[:, 0], pts[:, 1]),
+                                  dtype=bool)]
+            if len(pts) == 0:
+                continue
+            if len(returns) and shapely.contains_xy(poly, returns[:, 0], returns[:, 1]).any():
+                continue
+            if float(self.free_space.covers(pts, t).mean()) < self.opts.clear_free_share:
+                continue
+            seen[o.id] = since = self._seen_through.get(o.id, t)
+            if t - since >= self.opts.clear_after_s:
+                self._clear(o.id, o.polygon)
+        self._seen_through = seen
+
+    def _clear(self, oid: str, outline: list[Coord]) -> None:
+        """Report the discovered object ``oid`` gone (the coordinator takes it off the map)."""
+        self._cleared[oid] = outline
+        key = self.keys.obstacle_reports
+        self._put(
+            key,
+            ObstacleReport(
+                stamp_ns=self.clock.now_ns(), seq=self._next(key), robot_id=self.id,
+                polygon=list(outline), x=self.robot.x, y=self.robot.y, clears=oid,
+                map_version=self.map_msg.version,
+            ),
+        )
+        self.event("obstacle_cleared", f"saw free space through obstacle {oid}",
+                   obstacle=oid, polygon=[list(p) for p in outline])
+
+    def _drop_gone(self) -> None:
+        """Drop this robot's own reports that lie mostly in the outlines of discovered
+        objects taken off the map (less what the map still holds)."""
+        with self.lock:
+            gone, self._gone = self._gone, []
+        if not gone or not self.sensed:
+            return
+        area = shapely.union_all(gone).difference(self.map_geometry())
+        keep = [p for p in self.sensed if p.intersection(area).area < 0.5 * p.area]
+        if len(keep) != len(self.sensed):
+            self.sensed = keep
+            self._sensed_version += 1
+            self._known_geom = None
 
     def _publish_scan(self, sweep: Sweep) -> None:
         us, ir = sweep.ultrasonic, sweep.infrared
