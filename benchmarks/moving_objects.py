@@ -93,17 +93,26 @@ def in_process(path: str, seed: int, late_escape_ticks: int = 1,
     sim = FleetSim(load_scenario(Path(path)), seed=seed, late_escape_ticks=late_escape_ticks)
     try:
         for agent in sim.agents if options else []:
-            agent.opts = AgentOptions.model_validate({**agent.opts.model_dump(), **options})
+            agent.opts = AgentOptions.model_validate({**agent.opts.model_dump(), **(options or {})})
         c0 = time.process_time()
         summary = sim.run(600)
         c1 = time.process_time()
         summarize(sim.scenario, sim.data, sim.clock.epoch_ns, sim.ids)  # what the summary cost
         cpu_s = (c1 - c0) - (time.process_time() - c1)
         robot_s = sim.clock.now_s() * len(sim.agents)
+        hidden = _hidden(sim.scenario)
+        epoch = sim.clock.epoch_ns
+        objects = {
+            "false_objects": _false_on(sim.data.map, hidden),
+            "cleared_objects": _cleared(
+                [(e.detail["obstacle"], e.robot_id, (e.stamp_ns - epoch) / 1e9,
+                  e.detail["polygon"]) for evs in sim.data.events.values() for e in evs
+                 if e.kind == "obstacle_cleared"], hidden),
+        }
     finally:
         sim.close()
     return {"seed": seed, "wall_s": round(time.perf_counter() - t0, 1),
-            "robots": _robots(summary), "contacts": summary.get("contacts"),
+            "robots": _robots(summary), "contacts": summary.get("contacts"), **objects,
             # the fleet's CPU (agents and coordinator, in this one process, the run's
             # summary left out) per robot, percent of one core at 1x simulated time
             "sim_cpu_percent_per_robot": round(100.0 * cpu_s / robot_s, 2) if robot_s else None}
@@ -194,23 +203,46 @@ def plan_extras(
     return out, first, dict(yields.most_common())
 
 
+def _hidden(scenario: Any) -> list[Any]:
+    """The scenario's hidden objects, grown by 0.5 m."""
+    return [o.geometry().buffer(0.5) for o in scenario.hidden_obstacles]
+
+
+def _false_on(last: Any, hidden: list[Any]) -> list[dict[str, Any]]:
+    import shapely
+    from shapely.geometry import Polygon
+
+    out = []
+    for o in [] if last is None else last.obstacles:
+        g = Polygon(o.polygon)
+        if o.source == "discovered" and not any(g.intersects(h) for h in hidden):
+            out.append({"id": o.id, "bounds": [round(v, 1) for v in shapely.bounds(g)],
+                        "reported_by": list(o.reported_by)})
+    return out
+
+
+def _cleared(gone: list[tuple[str, str, float, Any]], hidden: list[Any]) -> list[dict[str, Any]]:
+    """``(id, robot, simulated s, outline)`` of each object reported gone, as listed."""
+    from shapely.geometry import Polygon
+
+    return [{"id": oid, "by": by, "stamp_s": round(t, 1),
+             "on_hidden": any(Polygon(poly).intersects(h) for h in hidden)}
+            for oid, by, t, poly in gone]
+
+
+def _scenario_of(name: str) -> Any:
+    from nrobotic.planner.scenario import load_scenario
+
+    return load_scenario(_scenario_path(name))
+
+
 def cleared_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
     """The discovered objects robots reported gone (they saw free space through them),
     each with whether its outline lies on one of the scenario's hidden objects (within
     0.5 m: a real object taken off the map, found again only when sensed again)."""
-    from shapely.geometry import Polygon
-
-    from nrobotic.planner.scenario import load_scenario
-
-    hidden = [o.geometry().buffer(0.5) for o in load_scenario(_scenario_path(scenario))
-              .hidden_obstacles]
-    out = []
-    for r in _decoded(recording).reports:
-        if r.clears:
-            g = Polygon(r.polygon)
-            out.append({"id": r.clears, "by": r.robot_id, "stamp_s": round(r.stamp_ns / 1e9, 1),
-                        "on_hidden": any(g.intersects(h) for h in hidden)})
-    return out
+    gone = [(r.clears, r.robot_id, r.stamp_ns / 1e9, r.polygon)
+            for r in _decoded(recording).reports if r.clears]
+    return _cleared(gone, _hidden(_scenario_of(scenario)))
 
 
 def false_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
@@ -218,20 +250,22 @@ def false_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
     hidden objects (within 0.5 m): a moving object or noise reported as a static one,
     which robots plan round until one of them sees free space through it and it is
     taken off the map (``cleared_objects``)."""
-    import shapely
-    from shapely.geometry import Polygon
+    return _false_on(_decoded(recording).data.map, _hidden(_scenario_of(scenario)))
 
-    from nrobotic.planner.scenario import load_scenario
 
-    hidden = [o.geometry().buffer(0.5) for o in load_scenario(_scenario_path(scenario))
-              .hidden_obstacles]
-    last = _decoded(recording).data.map
-    out = []
-    for o in [] if last is None else last.obstacles:
-        g = Polygon(o.polygon)
-        if o.source == "discovered" and not any(g.intersects(h) for h in hidden):
-            out.append({"id": o.id, "bounds": [round(v, 1) for v in shapely.bounds(g)],
-                        "reported_by": list(o.reported_by)})
+def _objects_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """False objects left on the last maps, and objects reported gone (how many of
+    those lay on a hidden object), over the runs that list them."""
+    out: dict[str, Any] = {}
+    found = [run["false_objects"] for run in runs if "false_objects" in run]
+    if found:
+        out["false_objects"] = sum(len(f) for f in found)
+        out["runs_with_false_objects"] = sum(1 for f in found if f)
+        out["runs_checked_for_false_objects"] = len(found)
+    if any("cleared_objects" in run for run in runs):
+        gone = [c for run in runs for c in run.get("cleared_objects", [])]
+        out["cleared_objects"] = len(gone)
+        out["cleared_objects_on_hidden"] = sum(1 for c in gone if c["on_hidden"])
     return out
 
 
@@ -419,7 +453,8 @@ def main() -> int:
             run = as_processes(path, args.time_scale, k, args.record, args.keep_runs)
             entry["processes"].append(run)
             print(_line(f"{name} processes run {k}", run), flush=True)
-        entry["totals_in_process"] = totals(entry["in_process"])
+        entry["totals_in_process"] = {**totals(entry["in_process"]),
+                                      **_objects_totals(entry["in_process"])}
         entry["totals_processes"] = totals(entry["processes"])
         print(name, "in-process", entry["totals_in_process"], flush=True)
         print(name, "processes", entry["totals_processes"], flush=True)
@@ -451,15 +486,7 @@ def _write_from_runs(dirs: list[Path], out: Path, results: dict[str, Any]) -> in
         yields = sum((Counter(run.get("yields") or {}) for run in entries), Counter())
         if yields:
             tot["yields_by_reason"] = dict(yields.most_common())
-        found = [run["false_objects"] for run in entries if "false_objects" in run]
-        if found:
-            tot["false_objects"] = sum(len(f) for f in found)
-            tot["runs_with_false_objects"] = sum(1 for f in found if f)
-            tot["runs_checked_for_false_objects"] = len(found)
-        gone = [c for run in entries for c in run.get("cleared_objects", [])]
-        if any("cleared_objects" in run for run in entries):
-            tot["cleared_objects"] = len(gone)
-            tot["cleared_objects_on_hidden"] = sum(1 for c in gone if c["on_hidden"])
+        tot.update(_objects_totals(entries))
         splits = [run["distance_split_m"] for run in entries if run.get("distance_split_m")]
         if splits:
             tot["distance_split_m"] = {k: round(sum(sp[k] for sp in splits), 1)

@@ -191,3 +191,16 @@ def test_cleared_objects_are_the_reports_of_objects_gone_and_whether_one_was_rea
     gone = _bench().cleared_objects(path, "warehouse6")
     assert [(c["id"], c["by"], c["on_hidden"]) for c in gone] == [
         ("D1", "r2", False), ("D2", "r2", True)]
+
+
+def test_an_in_process_run_lists_its_false_and_cleared_objects() -> None:
+    """fig10's hidden object, found and reported, lies on the hidden object: not false,
+    and not reported gone."""
+    scenario = SCRIPT.parents[1] / "src" / "nrobotic" / "data" / "scenarios" / "fig10_unknown.json"
+    run = _bench().in_process(str(scenario), seed=1)
+    assert run["robots"][0]["outcome"] == "succeeded"
+    assert run["false_objects"] == [] and run["cleared_objects"] == []
+    tot = _bench()._objects_totals([run])
+    assert tot == {"false_objects": 0, "runs_with_false_objects": 0,
+                   "runs_checked_for_false_objects": 1, "cleared_objects": 0,
+                   "cleared_objects_on_hidden": 0}
