@@ -24,7 +24,9 @@ For each scenario (a bundled name or a JSON file):
   of their reason (``yields_by_reason``), the false objects: discovered objects on
   the last map that lie on no hidden object of the scenario (``false_objects``), and
   the objects robots reported gone, each with whether it lay on a hidden object
-  (``cleared_objects``; ``cleared_objects_on_hidden`` in the totals).
+  (``cleared_objects``; ``cleared_objects_on_hidden`` in the totals), and the plans
+  taken crossing the lanes because the way round them was too long
+  (``lane_detours_declined``; in process too).
 
 Per robot run: the outcome and the smallest clearance (metres between discs and the real
 objects, from every recorded pose) to static objects (known and hidden), to moving
@@ -108,6 +110,7 @@ def in_process(path: str, seed: int, late_escape_ticks: int = 1,
                 [(e.detail["obstacle"], e.robot_id, (e.stamp_ns - epoch) / 1e9,
                   e.detail["polygon"]) for evs in sim.data.events.values() for e in evs
                  if e.kind == "obstacle_cleared"], hidden),
+            "lane_detours_declined": _declined(sim.data.events),
         }
     finally:
         sim.close()
@@ -236,6 +239,22 @@ def _scenario_of(name: str) -> Any:
     return load_scenario(_scenario_path(name))
 
 
+def _declined(events: Any) -> list[dict[str, Any]]:
+    """The plans taken crossing the lanes because the way round them was too long
+    (``lane_detour``): robot, the way round's length and the longest allowed, metres.
+    (A plan to cross the lanes through their gaps declined so is not told: the robot
+    keeps its path.)"""
+    return [{"robot": e.robot_id, "round_m": e.detail["lanes_declined_m"][0],
+             "allowed_m": e.detail["lanes_declined_m"][1]}
+            for evs in events.values() for e in evs
+            if e.kind == "planned" and "lanes_declined_m" in e.detail]
+
+
+def lane_detours_declined(recording: Path) -> list[dict[str, Any]]:
+    """:func:`_declined` of a recorded run."""
+    return _declined(_decoded(recording).data.events)
+
+
 def cleared_objects(recording: Path, scenario: str) -> list[dict[str, Any]]:
     """The discovered objects robots reported gone (they saw free space through them),
     each with whether its outline lies on one of the scenario's hidden objects (within
@@ -266,6 +285,11 @@ def _objects_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         gone = [c for run in runs for c in run.get("cleared_objects", [])]
         out["cleared_objects"] = len(gone)
         out["cleared_objects_on_hidden"] = sum(1 for c in gone if c["on_hidden"])
+    if any("lane_detours_declined" in run for run in runs):
+        declined = [d for run in runs for d in run.get("lane_detours_declined", [])]
+        out["lane_detours_declined"] = len(declined)
+        out["lane_detours_declined_round_m_max"] = max(
+            (d["round_m"] for d in declined), default=None)
     return out
 
 
@@ -303,6 +327,7 @@ def from_runs(dirs: list[Path]) -> list[dict[str, Any]]:
             run["yields"] = yields
             run["false_objects"] = false_objects(recordings[0], str(summary["scenario"]))
             run["cleared_objects"] = cleared_objects(recordings[0], str(summary["scenario"]))
+            run["lane_detours_declined"] = lane_detours_declined(recordings[0])
             # the robots' distances: the optimum, the first plans over it, what the
             # plans after added, and what was driven off the paths
             rr = [r for r in summary["robots"] if r["id"] in first and r.get("distance")

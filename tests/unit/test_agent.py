@@ -1025,6 +1025,8 @@ def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_t
         "missions": [{"robot": "r", "goal": [55, 15]}],
     })
 
+    told: list[Any] = []
+
     def first_plan(**opts: float) -> npt.NDArray[np.float64]:
         sim = Sim(scn)
         (agent,) = sim.agents
@@ -1035,6 +1037,7 @@ def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_t
             for _ in range(20):
                 sim.step()
                 if agent.path is not None:
+                    told[:] = sim.data.events.get("r", [])
                     return agent.path
             raise AssertionError("no plan")
         finally:
@@ -1045,6 +1048,9 @@ def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_t
     assert 70.0 < path_length(default) < 85.0
     along = first_plan(lane_detour_per_m=0.0)  # 10 m more than crossing the lanes
     assert along[:, 1].max() < 17.0 and path_length(along) < 52.0  # along the aisle
+    (planned,) = [e for e in told if e.kind == "planned"]
+    round_m, allowed_m = planned.detail["lanes_declined_m"]  # and it says so
+    assert 70.0 < round_m < 85.0 and 55.0 < allowed_m < 65.0
     assert first_plan(lane_detour_per_m=0.0, lane_detour_m=math.inf)[:, 1].max() > 29.0
 
 

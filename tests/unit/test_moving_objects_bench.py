@@ -201,6 +201,19 @@ def test_an_in_process_run_lists_its_false_and_cleared_objects() -> None:
     assert run["robots"][0]["outcome"] == "succeeded"
     assert run["false_objects"] == [] and run["cleared_objects"] == []
     tot = _bench()._objects_totals([run])
+    assert run["lane_detours_declined"] == []  # no moving object: no lanes
     assert tot == {"false_objects": 0, "runs_with_false_objects": 0,
                    "runs_checked_for_false_objects": 1, "cleared_objects": 0,
-                   "cleared_objects_on_hidden": 0}
+                   "cleared_objects_on_hidden": 0, "lane_detours_declined": 0,
+                   "lane_detours_declined_round_m_max": None}
+
+
+def test_lane_detours_declined_are_the_plans_that_say_so() -> None:
+    told = {"r1": [Event(stamp_ns=1, robot_id="r1", kind="planned", reason="initial",
+                         detail={"plan_no": 1, "length": 40.0}),
+                   Event(stamp_ns=2, robot_id="r1", kind="planned", reason="waited 6 s",
+                         detail={"plan_no": 2, "length": 37.0,
+                                 "lanes_declined_m": [144.0, 60.2]}),
+                   Event(stamp_ns=3, robot_id="r1", kind="yielding", reason="x",
+                         detail={"lanes_declined_m": [1.0, 1.0]})]}
+    assert _bench()._declined(told) == [{"robot": "r1", "round_m": 144.0, "allowed_m": 60.2}]

@@ -85,7 +85,7 @@ def test_a_plan_made_in_the_worker_is_the_plan_the_request_asks_for() -> None:
         req = _request()
         found = pool.submit(solve, req).result(timeout=60)
         assert found is not None
-        pts, attempt, planner, ms = found
+        pts, attempt, planner, ms = found.path, found.attempt, found.planner, found.ms
         assert planner == "gsa" and attempt == 0 and ms > 0
         assert np.allclose(pts[0], req.start) and np.allclose(pts[-1], req.goal)
         assert req.world(attempt).segments_valid(pts[:-1], pts[1:]).all()
@@ -113,6 +113,11 @@ def test_a_way_round_the_lanes_much_longer_than_crossing_them_is_not_taken() -> 
     # allowed 5 m more than a path crossing the lane: the next attempt (crossing it)
     limited = solve(replace(req, lane_detour=(0.0, 5.0)))
     assert limited is not None and limited[1] == 1
+    # the way round not taken, and the longest allowed (a quick path crossing, + 5 m)
+    assert limited.declined is not None
+    assert limited.declined[0] == pytest.approx(round_m, abs=5.0)
+    assert limited.declined[1] == pytest.approx(straight_m + 5.0, abs=3.0)
+    assert found.declined is None
     assert shapely.intersects(LineString(limited[0]), lane)
     assert path_length(limited[0]) < round_m - 5.0
     # allowed enough: the way round

@@ -837,7 +837,7 @@ class RobotAgent:
         """A path found from where the robot was when planning began, from where it is
         now: on from the point of its first stretch nearest the robot, if the straight
         way there is free (else None)."""
-        pts, attempt, planner, ms = found
+        pts, attempt = found.path, found.attempt
         p = self.position
         if float(np.linalg.norm(pts[0] - p)) <= 1e-9:
             return found
@@ -851,7 +851,7 @@ class RobotAgent:
         out = np.vstack([p, np.asarray(rest, dtype=float)])
         if not job.request.world(attempt).segments_valid(out[:1], out[1:2])[0]:
             return None
-        return out, attempt, planner, ms
+        return found._replace(path=out)
 
     def _plan_job(
         self, reason: str, trigger_ns: int | None, keep_out: list[BaseGeometry] | None,
@@ -917,11 +917,11 @@ class RobotAgent:
         if path_length(found[0]) > job.max_length:
             self.too_long = path_length(found[0])
             return False
-        pts, _attempt, planner, ms = found
         if job.tentative:
             self._begin_plan(job.reason)
         self._trigger_ns = job.trigger_ns
-        self._adopt(pts, planner, ms, job.reason, job.request.map_msg)
+        self._adopt(found.path, found.planner, found.ms, job.reason, job.request.map_msg,
+                    found.declined)
         if job.reason == LANE_PLAN_REASON:
             self._lane_plan_spots.append(
                 (job.mission_id, job.request.start.copy(), self.plan_no, job.crossed)
@@ -942,9 +942,12 @@ class RobotAgent:
 
     def _adopt(
         self, pts: Array, planner: str, compute_ms: float, reason: str, made_on: MapMsg,
+        declined: tuple[float, float] | None = None,
     ) -> None:
         """Follow ``pts``, a plan made on the map ``made_on`` (the path message gives its
-        version; a newer map is checked against the path at the next tick)."""
+        version; a newer map is checked against the path at the next tick). ``declined``:
+        a way round the lanes found first and not taken, its length and the longest
+        allowed (told in the "planned" event)."""
         assert self.mission is not None
         self.plan_no += 1
         self.path = pts
@@ -967,7 +970,9 @@ class RobotAgent:
         self.still_since = None
         self.hold_since = None
         self._held_from = None
-        self.event("planned", reason, plan_no=self.plan_no, length=path_length(pts))
+        extra = {} if declined is None else {
+            "lanes_declined_m": [round(declined[0], 1), round(declined[1], 1)]}
+        self.event("planned", reason, plan_no=self.plan_no, length=path_length(pts), **extra)
 
     # -- missions --------------------------------------------------------------------
 

@@ -29,7 +29,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -48,9 +48,19 @@ Array = npt.NDArray[np.float64]
 _A = TypeVar("_A")
 _R = TypeVar("_R")
 
-#: a plan found: its path (from the request's start), the index of the attempt that
-#: found it, the planner's name and the planning time, ms
-Solved = tuple[Array, int, str, float]
+class Solved(NamedTuple):
+    """A plan found."""
+
+    #: from the request's start
+    path: Array
+    #: the index of the attempt that found it
+    attempt: int
+    planner: str
+    #: planning time, ms
+    ms: float
+    #: the length of a path round the lanes found first and not taken, and the longest
+    #: ``lane_detour`` allowed, metres (None: none was declined)
+    declined: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,7 @@ def solve(req: PlanRequest) -> Solved | None:
     the lanes that ``lane_detour`` finds too long)."""
     t0 = time.perf_counter()
     goal = req.goal
+    declined: tuple[float, float] | None = None
     for i in range(len(req.attempts)):
         world = req.world(i)
         start = free_start(world, req.start, req.start_slack)
@@ -150,8 +161,10 @@ def solve(req: PlanRequest) -> Solved | None:
                 pts = np.vstack([req.start, pts])
             allowed = lane_detour_allowed(req, i)
             if allowed is not None and path_length(pts) > allowed:
-                continue  # a long way round the lanes: the next attempt crosses them
-            return pts, i, res.planner, (time.perf_counter() - t0) * 1e3
+                # a long way round the lanes: the next attempt crosses them
+                declined = declined or (path_length(pts), allowed)
+                continue
+            return Solved(pts, i, res.planner, (time.perf_counter() - t0) * 1e3, declined)
     return None
 
 
