@@ -239,18 +239,21 @@ def _scenario_of(name: str) -> Any:
     return load_scenario(_scenario_path(name))
 
 
-def _declined(events: Any) -> list[dict[str, Any]]:
+def _declined(events: Any) -> list[dict[str, Any]] | None:
     """The plans taken crossing the lanes because the way round them was too long
-    (``lane_detour``): robot, the way round's length and the longest allowed, metres.
+    (``lane_detour``): robot, the way round's length and the longest allowed, metres;
+    None if the run's code does not tell (its "planned" events lack ``lanes_first``).
     (A plan to cross the lanes through their gaps declined so is not told: the robot
     keeps its path.)"""
+    planned = [e for evs in events.values() for e in evs if e.kind == "planned"]
+    if not any("lanes_first" in e.detail for e in planned):
+        return None
     return [{"robot": e.robot_id, "round_m": e.detail["lanes_declined_m"][0],
              "allowed_m": e.detail["lanes_declined_m"][1]}
-            for evs in events.values() for e in evs
-            if e.kind == "planned" and "lanes_declined_m" in e.detail]
+            for e in planned if "lanes_declined_m" in e.detail]
 
 
-def lane_detours_declined(recording: Path) -> list[dict[str, Any]]:
+def lane_detours_declined(recording: Path) -> list[dict[str, Any]] | None:
     """:func:`_declined` of a recorded run."""
     return _declined(_decoded(recording).data.events)
 
@@ -285,11 +288,14 @@ def _objects_totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
         gone = [c for run in runs for c in run.get("cleared_objects", [])]
         out["cleared_objects"] = len(gone)
         out["cleared_objects_on_hidden"] = sum(1 for c in gone if c["on_hidden"])
-    if any("lane_detours_declined" in run for run in runs):
-        declined = [d for run in runs for d in run.get("lane_detours_declined", [])]
+    told = [run["lane_detours_declined"] for run in runs
+            if run.get("lane_detours_declined") is not None]
+    if told:
+        declined = [d for t in told for d in t]
         out["lane_detours_declined"] = len(declined)
         out["lane_detours_declined_round_m_max"] = max(
             (d["round_m"] for d in declined), default=None)
+        out["runs_checked_for_lane_detours"] = len(told)
     return out
 
 

@@ -1050,6 +1050,7 @@ def test_a_plan_round_the_lanes_is_taken_only_if_not_much_longer_than_crossing_t
     assert along[:, 1].max() < 17.0 and path_length(along) < 52.0  # along the aisle
     (planned,) = [e for e in told if e.kind == "planned"]
     round_m, allowed_m = planned.detail["lanes_declined_m"]  # and it says so
+    assert planned.detail["lanes_first"] is True
     assert 70.0 < round_m < 85.0 and 55.0 < allowed_m < 65.0
     assert first_plan(lane_detour_per_m=0.0, lane_detour_m=math.inf)[:, 1].max() > 29.0
 

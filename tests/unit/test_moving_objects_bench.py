@@ -205,15 +205,22 @@ def test_an_in_process_run_lists_its_false_and_cleared_objects() -> None:
     assert tot == {"false_objects": 0, "runs_with_false_objects": 0,
                    "runs_checked_for_false_objects": 1, "cleared_objects": 0,
                    "cleared_objects_on_hidden": 0, "lane_detours_declined": 0,
-                   "lane_detours_declined_round_m_max": None}
+                   "lane_detours_declined_round_m_max": None,
+                   "runs_checked_for_lane_detours": 1}
 
 
 def test_lane_detours_declined_are_the_plans_that_say_so() -> None:
     told = {"r1": [Event(stamp_ns=1, robot_id="r1", kind="planned", reason="initial",
-                         detail={"plan_no": 1, "length": 40.0}),
+                         detail={"plan_no": 1, "length": 40.0, "lanes_first": False}),
                    Event(stamp_ns=2, robot_id="r1", kind="planned", reason="waited 6 s",
-                         detail={"plan_no": 2, "length": 37.0,
+                         detail={"plan_no": 2, "length": 37.0, "lanes_first": True,
                                  "lanes_declined_m": [144.0, 60.2]}),
                    Event(stamp_ns=3, robot_id="r1", kind="yielding", reason="x",
                          detail={"lanes_declined_m": [1.0, 1.0]})]}
     assert _bench()._declined(told) == [{"robot": "r1", "round_m": 144.0, "allowed_m": 60.2}]
+    # code that does not tell (no lanes_first in its planned events): not counted
+    for e in told["r1"]:
+        e.detail.pop("lanes_first", None)
+    assert _bench()._declined(told) is None
+    assert "lane_detours_declined" not in _bench()._objects_totals(
+        [{"lane_detours_declined": None}])

@@ -921,7 +921,7 @@ class RobotAgent:
             self._begin_plan(job.reason)
         self._trigger_ns = job.trigger_ns
         self._adopt(found.path, found.planner, found.ms, job.reason, job.request.map_msg,
-                    found.declined)
+                    job.request.keeps_lanes(0), found.declined)
         if job.reason == LANE_PLAN_REASON:
             self._lane_plan_spots.append(
                 (job.mission_id, job.request.start.copy(), self.plan_no, job.crossed)
@@ -942,12 +942,13 @@ class RobotAgent:
 
     def _adopt(
         self, pts: Array, planner: str, compute_ms: float, reason: str, made_on: MapMsg,
-        declined: tuple[float, float] | None = None,
+        lanes_first: bool = False, declined: tuple[float, float] | None = None,
     ) -> None:
         """Follow ``pts``, a plan made on the map ``made_on`` (the path message gives its
-        version; a newer map is checked against the path at the next tick). ``declined``:
-        a way round the lanes found first and not taken, its length and the longest
-        allowed (told in the "planned" event)."""
+        version; a newer map is checked against the path at the next tick). Told in the
+        "planned" event: whether the plan first tried to keep out of the lanes
+        (``lanes_first``), and ``declined``, a way round them found first and not taken
+        (its length and the longest allowed)."""
         assert self.mission is not None
         self.plan_no += 1
         self.path = pts
@@ -970,8 +971,9 @@ class RobotAgent:
         self.still_since = None
         self.hold_since = None
         self._held_from = None
-        extra = {} if declined is None else {
-            "lanes_declined_m": [round(declined[0], 1), round(declined[1], 1)]}
+        extra: dict[str, object] = {"lanes_first": lanes_first}
+        if declined is not None:
+            extra["lanes_declined_m"] = [round(declined[0], 1), round(declined[1], 1)]
         self.event("planned", reason, plan_no=self.plan_no, length=path_length(pts), **extra)
 
     # -- missions --------------------------------------------------------------------
