@@ -127,18 +127,32 @@ def test_plan_extras_are_what_each_plan_added_to_the_way_left(tmp_path: Path) ->
                       "obstacle X crosses your path": [2.0]}
 
 
+class _Recording:
+    """A recording being made of what is put on an in-memory bus (keys ``t``)."""
+
+    def __init__(self, path: Path, scenario: dict[str, object]) -> None:
+        self.keys, self.clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
+        self.bus = MemoryBus()
+        self.path = path
+        self.writer = RecordingWriter(
+            path, run_metadata("t", "nrobotic/**", self.clock, parse_scenario(scenario)))
+        self.rec = Recorder(self.bus, self.writer, self.clock)  # type: ignore[arg-type]
+        self.rec.start()
+
+    def close(self) -> Path:
+        self.rec.stop()
+        self.writer.close()
+        return self.path
+
+
 def test_false_objects_are_the_discovered_ones_on_no_hidden_object(tmp_path: Path) -> None:
     """Of the discovered objects on a recording's last map, those lying on none of the
     scenario's hidden objects (within 0.5 m) are false: a moving object or noise."""
     from nrobotic.messages import MapMsg, MapObstacle
 
-    keys, clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
-    scenario = parse_scenario({"name": "x", "bounds": [0, 0, 120, 72], "obstacles": []})
-    bus = MemoryBus()
-    path = tmp_path / "run.mcap"
-    writer = RecordingWriter(path, run_metadata("t", "nrobotic/**", clock, scenario))
-    rec = Recorder(bus, writer, clock)  # type: ignore[arg-type]
-    rec.start()
+    r = _Recording(tmp_path / "run.mcap", {"name": "x", "bounds": [0, 0, 120, 72],
+                                           "obstacles": []})
+    keys, clock, bus, rec = r.keys, r.clock, r.bus, r.rec
 
     def put_map(version: int, obstacles: list[MapObstacle]) -> None:
         bus.put(keys.map, encode(MapMsg(stamp_ns=clock.now_ns(), version=version,
@@ -157,9 +171,7 @@ def test_false_objects_are_the_discovered_ones_on_no_hidden_object(tmp_path: Pat
     # main aisle, S1 a known object
     put_map(2, [at(30, 19, "D2"), at(33.4, 19, "D3"), at(50, 36, "D4"),
                 at(70, 36, "S1", "known")])
-    rec.stop()
-    writer.close()
-    found = _bench().false_objects(path, "warehouse6")
+    found = _bench().false_objects(r.close(), "warehouse6")
     assert [f["id"] for f in found] == ["D4"]
     assert found[0]["bounds"] == [50.0, 36.0, 51.0, 37.0] and found[0]["reported_by"] == ["r1"]
 
@@ -171,13 +183,9 @@ def test_cleared_objects_are_the_reports_of_objects_gone_and_whether_one_was_rea
     outline lay on one of the scenario's hidden objects; reports of objects found are not."""
     from nrobotic.messages import ObstacleReport
 
-    keys, clock = Keys("t"), ManualClock(epoch_ns=1_000_000_000)
-    scenario = parse_scenario({"name": "x", "bounds": [0, 0, 120, 72], "obstacles": []})
-    bus = MemoryBus()
-    path = tmp_path / "run.mcap"
-    writer = RecordingWriter(path, run_metadata("t", "nrobotic/**", clock, scenario))
-    rec = Recorder(bus, writer, clock)  # type: ignore[arg-type]
-    rec.start()
+    r = _Recording(tmp_path / "run.mcap", {"name": "x", "bounds": [0, 0, 120, 72],
+                                           "obstacles": []})
+    keys, clock, bus, rec = r.keys, r.clock, r.bus, r.rec
     square = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
     # warehouse6's pallet1 is 29-33 x 18-22; (50, 36) lies in the main aisle
     for x, y, clears in ((50, 36, ""), (50, 36, "D1"), (30, 19, "D2")):
@@ -186,9 +194,7 @@ def test_cleared_objects_are_the_reports_of_objects_gone_and_whether_one_was_rea
             polygon=[(x + a, y + b) for a, b in square], clears=clears, map_version=3)))
         clock.advance(0.1)
         rec.pump()
-    rec.stop()
-    writer.close()
-    gone = _bench().cleared_objects(path, "warehouse6")
+    gone = _bench().cleared_objects(r.close(), "warehouse6")
     assert [(c["id"], c["by"], c["on_hidden"]) for c in gone] == [
         ("D1", "r2", False), ("D2", "r2", True)]
 
