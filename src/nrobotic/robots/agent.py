@@ -914,8 +914,8 @@ class RobotAgent:
         self.too_long = None
         if found is None:
             return False
-        if path_length(found[0]) > job.max_length:
-            self.too_long = path_length(found[0])
+        if path_length(found.path) > job.max_length:
+            self.too_long = path_length(found.path)
             return False
         if job.tentative:
             self._begin_plan(job.reason)
@@ -1110,18 +1110,19 @@ class RobotAgent:
         self._last_through_check = t
         here = Point(self.robot.x, self.robot.y)
         reach = self.sensors.max_range + self.radius
+        near = [(o, poly) for o in self.map_msg.obstacles
+                if o.source == "discovered" and self._cleared.get(o.id) != o.polygon
+                and (poly := Polygon(o.polygon, o.holes)).distance(here) <= reach]
+        seen: dict[str, float] = {}
+        if not near:
+            self._seen_through = seen
+            return
         surveyed = self._surveyed()
         off_survey = ~np.asarray(
             shapely.dwithin(surveyed, shapely.points(hits.points), 0.3), dtype=bool
         ) if len(hits) else np.zeros(0, dtype=bool)
         returns = hits.points[off_survey]
-        seen: dict[str, float] = {}
-        for o in self.map_msg.obstacles:
-            if o.source != "discovered" or self._cleared.get(o.id) == o.polygon:
-                continue
-            poly = Polygon(o.polygon, o.holes)
-            if poly.distance(here) > reach:
-                continue
+        for o, poly in near:
             pts = inside_points(poly)
             pts = pts[~np.asarray(shapely.contains_xy(surveyed, pts[:, 0], pts[:, 1]),
                                   dtype=bool)]

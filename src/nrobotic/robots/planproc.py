@@ -125,13 +125,16 @@ def coarse_path(world: World, start: Array, goal: Array) -> Array | None:
     return tighten(world, shortcut(world, paths[0]))
 
 
-def lane_detour_allowed(req: PlanRequest, attempt: int) -> float | None:
+def lane_detour_allowed(
+    req: PlanRequest, attempt: int, world: Callable[[int, bool], World] | None = None,
+) -> float | None:
     """How long a path keeping out of the lanes ``attempt`` may be (``lane_detour``;
-    None: whatever its length)."""
+    None: whatever its length). ``world(attempt, lanes)`` builds the worlds
+    (``req.world`` unless given: :func:`solve` keeps those it built)."""
     if req.lane_detour is None or not req.keeps_lanes(attempt) or not req.lanes:
         return None
     per_m, metres = req.lane_detour
-    crossing = req.world(attempt, lanes=False)
+    crossing = (world or req.world)(attempt, False)
     start = free_start(crossing, req.start, req.start_slack)
     coarse = None if start is None else coarse_path(crossing, start, req.goal)
     if coarse is None:
@@ -146,8 +149,19 @@ def solve(req: PlanRequest) -> Solved | None:
     t0 = time.perf_counter()
     goal = req.goal
     declined: tuple[float, float] | None = None
+    # the world without the lanes that a path round them is measured against is the
+    # next attempt's: built once (and its triangulation, cached with it)
+    built: dict[tuple[float, tuple[int, ...], bool], World] = {}
+
+    def world_of(i: int, lanes: bool) -> World:
+        radius, extra = req.attempts[i]
+        key = (radius, tuple(map(id, extra)), lanes and req.keeps_lanes(i))
+        if key not in built:
+            built[key] = req.world(i, lanes)
+        return built[key]
+
     for i in range(len(req.attempts)):
-        world = req.world(i)
+        world = world_of(i, True)
         start = free_start(world, req.start, req.start_slack)
         if start is None or not world.points_free(goal[None])[0]:
             continue
@@ -159,10 +173,11 @@ def solve(req: PlanRequest) -> Solved | None:
             pts = np.asarray(res.path, dtype=float)
             if np.linalg.norm(pts[0] - req.start) > 1e-9:
                 pts = np.vstack([req.start, pts])
-            allowed = lane_detour_allowed(req, i)
-            if allowed is not None and path_length(pts) > allowed:
+            allowed = lane_detour_allowed(req, i, world_of)
+            length = path_length(pts)
+            if allowed is not None and length > allowed:
                 # a long way round the lanes: the next attempt crosses them
-                declined = declined or (path_length(pts), allowed)
+                declined = declined or (length, allowed)
                 continue
             return Solved(pts, i, res.planner, (time.perf_counter() - t0) * 1e3, declined)
     return None
