@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -134,6 +135,32 @@ def test_kalman_track_pins_the_line_of_sight_speed_despite_sonar_spread() -> Non
     assert abs(trk.velocity[1]) < 3.0
     # its uncertainty says which way it is sure: along the line of sight
     assert trk.cov[2, 2] < trk.cov[3, 3]
+
+
+def test_a_second_disc_overlapping_a_sure_track_is_a_part_of_its_object() -> None:
+    """A forklift tracked over three sweeps, then a sweep that sees its face and, beside
+    it, a piece of its side fitted as a disc of its own that overlaps it by 1.4 m
+    (traced in warehouse6: such a second track, its velocity not known, was taken as
+    coming at the robot, and a robot getting out of the forklift's way turned back and
+    forth between ways out until it stood in the way). Two solid objects cannot overlap:
+    the piece starts no track. A second object clear of the first does, and so does
+    the piece when the overlap allowed is unbounded."""
+    def run(overlap_m: float, side: tuple[float, float, float]) -> MoverTracks:
+        tracks = MoverTracks(memory_s=1.0, overlap_m=overlap_m)
+        for k in range(4):
+            t = 0.1 * k
+            seen = [Sighting(20.0 + 0.3 * k, 36.0, 2.0, np.eye(2) * 0.04)]
+            if k == 3:
+                seen.append(Sighting(*side, np.eye(2) * 0.04))
+            tracks.update(t, seen)
+        tracks.update(0.4, [Sighting(21.2, 36.0, 2.0, np.eye(2) * 0.04)])
+        return tracks
+
+    piece = (21.5, 39.4, 3.2)  # 3.4 m off the forklift's centre, radii 2.0 + 3.2
+    assert len(run(0.5, piece).tracks) == 1
+    assert len(run(math.inf, piece).tracks) == 2
+    other = (21.5, 42.0, 1.5)  # 6 m off: clear of it
+    assert len(run(0.5, other).tracks) == 2
 
 
 def test_a_fitted_tracks_size_is_not_blown_up_by_a_group_the_fit_cannot_explain() -> None:

@@ -247,6 +247,12 @@ class AgentOptions(BaseModel):
         "rolled out and checked over the escape's horizon; other late ticks move it 1.5 "
         "periods at most), s",
     )
+    mover_overlap_m: float = Field(
+        default=0.5, gt=0,
+        description="a moving object's sighting (or second track) whose disc overlaps a "
+        "track seen over three sweeps by more than this is a part of that object, not one "
+        "of its own (two solid objects cannot overlap; inf: never), metres",
+    )
     share_movers: bool = Field(
         default=True,
         description="publish the moving objects this robot tracks and use the other robots'",
@@ -431,7 +437,8 @@ class RobotAgent:
         self.fresh_steady = np.zeros(0, dtype=bool)
         self._last_hits = np.zeros((0, 2))
         self.movers: list[Sighting] = []
-        self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s)
+        self.tracks = MoverTracks(memory_s=self.opts.mover_memory_s,
+                                  overlap_m=self.opts.mover_overlap_m)
         self.free_space = FreeSpace()
         #: (t, x, y) of the sweeps of the last second
         self._recent_xy: deque[tuple[float, float, float]] = deque()

@@ -45,6 +45,9 @@ Array = npt.NDArray[np.float64]
 MAX_SPEED = 8.0
 #: a track's velocity is "known" once its standard deviation is under this, m/s
 KNOWN_SIGMA = 1.0
+#: sweeps a track has been seen over before another disc overlapping it is taken as
+#: a part of its object
+SURE_HITS = 3
 
 
 @dataclass(frozen=True)
@@ -176,8 +179,12 @@ class MoverTracks:
 
     def __init__(
         self, memory_s: float = 1.0, gate_m: float = 6.0, gate_chi2: float = 16.0,
-        accel_sigma: float = 2.0, initial_speed_sigma: float = 4.0,
+        accel_sigma: float = 2.0, initial_speed_sigma: float = 4.0, overlap_m: float = 0.5,
     ) -> None:
+        """``overlap_m``: a sighting or a track whose disc overlaps a track seen over
+        ``SURE_HITS`` sweeps by more than this (metres) is taken as a part of that
+        object (``inf``: never)."""
+        self.overlap_m = overlap_m
         self.memory_s = memory_s
         self.gate_m = gate_m
         self.gate_chi2 = gate_chi2
@@ -215,7 +222,7 @@ class MoverTracks:
         ]
         v0 = self.initial_speed_sigma**2
         for i, s in enumerate(seen):
-            if i in used_s:
+            if i in used_s or self._part_of(kept, t, s.x, s.y, s.radius):
                 continue
             cov = np.zeros((4, 4))
             cov[:2, :2] = s.cov
@@ -224,7 +231,31 @@ class MoverTracks:
                         fitted=s.face is not None)
             trk.start_face(s)
             kept.append(trk)
-        self.tracks = kept
+        self.tracks = self._one_per_object(kept, t)
+
+    def _part_of(self, tracks: list[Track], t: float, x: float, y: float, r: float) -> bool:
+        """Whether a disc at ``x, y`` of radius ``r`` overlaps by more than
+        ``overlap_m`` one of ``tracks`` that this sweep saw and that has been seen over
+        ``SURE_HITS`` sweeps: two solid objects cannot overlap, so it is a part of
+        that object, not one of its own."""
+        for trk in tracks:
+            if trk.hits >= SURE_HITS and trk.last_seen >= t:
+                c = trk.at(t)
+                if math.hypot(x - c[0], y - c[1]) < trk.radius + r - self.overlap_m:
+                    return True
+        return False
+
+    def _one_per_object(self, tracks: list[Track], t: float) -> list[Track]:
+        """``tracks`` less each new one (seen over fewer than ``SURE_HITS`` sweeps) that
+        is a part of a sure one this sweep saw (:meth:`_part_of`): one object's second
+        track, begun from a piece of its face."""
+        out = []
+        for k in tracks:
+            c = k.at(t)
+            if k.hits >= SURE_HITS or not self._part_of(tracks, t, float(c[0]), float(c[1]),
+                                                        k.radius):
+                out.append(k)
+        return out
 
 
 @dataclass(frozen=True)
