@@ -645,6 +645,50 @@ def test_an_escape_keeps_out_of_the_objects_the_sensors_show_off_the_map() -> No
         sim.close()
 
 
+def test_a_way_out_chosen_while_an_objects_motion_was_assumed_is_chosen_afresh_once_known(
+) -> None:
+    """An object first seen 6 m off to the south-east, its track's velocity not known
+    yet: it is taken to come straight at the robot, which picks a dash north-west.
+    Then its track shows it driving west, south of the robot. Kept (a way out chosen
+    earlier gets a bonus, so that the robot does not dither), the dash would run along
+    in front of it; as chosen against a measured motion, the robot picks what it would
+    pick with nothing kept. (Traced in process, warehouse6 seed 38: r4 kept fleeing
+    south-west across the main aisle after the forklift's track showed it driving west
+    along the aisle, and the forklift caught it.)"""
+    from nrobotic.robots.movers import Disc
+
+    sim = _lone_robot("measured", (40, 30), (12, 15))
+    try:
+        agent = sim.agents[0]
+        agent._objects = []
+        p = np.array([12.0, 15.0])
+        c = p + 6.0 * np.array([math.cos(math.radians(335)), math.sin(math.radians(335))])
+        at_me = 3.0 * (p - c) / 6.0
+        assert agent.mover_keep_out(discs=[Disc(*c, *at_me, 2.5, assumed=True)]) is not None
+        assumed = agent.last_escape
+        assert assumed is not None and assumed.target is not None
+        assert float(np.linalg.norm(assumed.target - p)) > 8.0  # a dash
+        west = [Disc(*c, -3.0, 0.0, 2.5)]
+        agent.mover_keep_out(discs=west)
+        now = agent.last_escape
+        assert now is not None and now.target is not None
+        # what it picks with nothing kept
+        agent._escape_target, agent._escape_assumed = None, 0
+        agent.mover_keep_out(discs=west)
+        fresh = agent.last_escape
+        assert fresh is not None and fresh.target is not None
+        assert np.allclose(now.target, fresh.target)
+        assert float(np.linalg.norm(now.target - assumed.target)) > 5.0
+        # chosen against a measured motion, a way out is kept as before
+        agent._escape_target, agent._escape_assumed = assumed.target, 0
+        agent.mover_keep_out(discs=west)
+        kept = agent.last_escape
+        assert kept is not None and kept.target is not None
+        assert np.allclose(kept.target, assumed.target)
+    finally:
+        sim.close()
+
+
 def _held_plans(agent: Any, reason: str | None = None) -> tuple[Any, Any]:
     """The agent's plans on a planner thread of their own, each (or each made for
     ``reason``) held until the returned event is set: a busy planner, as the control

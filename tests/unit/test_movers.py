@@ -163,6 +163,23 @@ def test_a_second_disc_overlapping_a_sure_track_is_a_part_of_its_object() -> Non
     assert len(run(0.5, other).tracks) == 2
 
 
+def test_a_sure_track_unseen_for_three_sweeps_holds_off_no_new_track() -> None:
+    """Where an object turns back, its old track drifts on unseen while the object's
+    sightings fall outside its gate: a sighting overlapping it starts a track once the
+    old one went unseen over three sweeps (0.3 s), and not before."""
+    def after(unseen_s: float) -> list[int]:
+        tracks = MoverTracks(memory_s=1.0)
+        for k in range(4):
+            tracks.update(0.1 * k, [Sighting(20.0 + 0.3 * k, 36.0, 2.0, np.eye(2) * 0.04)])
+        t = 0.3 + unseen_s
+        c = tracks.tracks[0].at(t)
+        tracks.update(t, [Sighting(float(c[0]), 39.0, 2.0, np.eye(2) * 0.04)])
+        return [k.hits for k in tracks.tracks]
+
+    assert after(0.2) == [4]  # a piece of it: no track of its own, nor a match
+    assert after(0.4) == [4, 1]
+
+
 def test_a_fitted_tracks_size_is_not_blown_up_by_a_group_the_fit_cannot_explain() -> None:
     """A forklift fitted at 1.5 m, then one sweep's returns of it and of a shelf's
     corner beside it, linked into one group no disc explains (its radius the returns'

@@ -249,9 +249,10 @@ class AgentOptions(BaseModel):
     )
     mover_overlap_m: float = Field(
         default=0.5, gt=0,
-        description="a moving object's sighting (or second track) whose disc overlaps a "
-        "track seen over three sweeps by more than this is a part of that object, not one "
-        "of its own (two solid objects cannot overlap; inf: never), metres",
+        description="a moving object's sighting (or new track) whose disc overlaps by "
+        "more than this a track seen over three sweeps, the last within 0.3 s, is a part "
+        "of that object, not one of its own (two solid objects cannot overlap; inf: "
+        "never), metres",
     )
     share_movers: bool = Field(
         default=True,
@@ -459,6 +460,8 @@ class RobotAgent:
         self._escaping = False
         self._left_path = False
         self._escape_target: Array | None = None
+        #: how many of the discs the way out was chosen against had an assumed velocity
+        self._escape_assumed = 0
         self.sight_speed = self.spec.max_speed
         self.last_escape: Escape | None = None
         #: while escaping, the command at a moment of the tick (see ``_move``)
@@ -1857,7 +1860,8 @@ class RobotAgent:
                 grow, grow_s = 0.5, 1.0
             out.append(Disc(float(c[0]), float(c[1]), vx, vy,
                             trk.radius + self.opts.mover_extent, grow, grow_s, sure, spread,
-                            self.opts.mover_extent, also))
+                            self.opts.mover_extent, also,
+                            assumed=not (trk.known or from_other)))
         return out
 
     def _along_lane(
@@ -2259,11 +2263,22 @@ class RobotAgent:
                 inside |= np.asarray(shapely.dwithin(w, pts, self.radius), dtype=bool)
             return ~inside
 
+        assumed = sum(d.assumed for d in discs)
+        keep = self._escape_target
+        if assumed < self._escape_assumed:
+            # the way out was chosen while an object's motion was assumed (its track
+            # not known yet: taken to come at the robot); now that it is measured, the
+            # way out is chosen afresh (traced in process, warehouse6 seed 38: r4 kept
+            # fleeing south-west across the main aisle, chosen while the forklift was
+            # taken to come north at it, after its track showed it driving west along
+            # the aisle, and the forklift caught it there)
+            keep = None
+
         def choose(free: Callable[[Array], npt.NDArray[np.bool_]]) -> Escape:
             return escape(
                 p, v, pts, discs, free, self.radius,
                 self.spec.max_speed, self.spec.max_accel, o.robot_margin + 0.4,
-                horizon_s=max(horizon, 4.0), keep=self._escape_target, robots=robots,
+                horizon_s=max(horizon, 4.0), keep=keep, robots=robots,
                 prefer_end=out_of_ways if ways else None, path_cap=path_cap,
                 path_rollout=along,
             )
@@ -2285,6 +2300,7 @@ class RobotAgent:
             # of a moving object is worse than passing near such a return
             out = choose(on_map)
         self._escape_target = out.target
+        self._escape_assumed = assumed
         self.last_escape = out
         return out
 
@@ -2431,6 +2447,7 @@ class RobotAgent:
             self._brake_to = (self._escape_target, self.sim_s() + 3.0)
         self._escaping = False
         self._escape_target = None
+        self._escape_assumed = 0
 
     def tick_dt(self, elapsed_s: float) -> float:
         """How far a tick ``elapsed_s`` after the last one moves the robot, seconds.

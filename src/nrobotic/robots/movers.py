@@ -48,6 +48,9 @@ KNOWN_SIGMA = 1.0
 #: sweeps a track has been seen over before another disc overlapping it is taken as
 #: a part of its object
 SURE_HITS = 3
+#: ... and seen within this long, s (three sweeps: where the object turns back, its
+#: old track, drifting on, holds off a new one no longer)
+OVERLAP_SEEN_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -235,11 +238,11 @@ class MoverTracks:
 
     def _part_of(self, tracks: list[Track], t: float, x: float, y: float, r: float) -> bool:
         """Whether a disc at ``x, y`` of radius ``r`` overlaps by more than
-        ``overlap_m`` one of ``tracks`` that this sweep saw and that has been seen over
+        ``overlap_m`` one of ``tracks`` seen within ``OVERLAP_SEEN_S`` and over
         ``SURE_HITS`` sweeps: two solid objects cannot overlap, so it is a part of
         that object, not one of its own."""
         for trk in tracks:
-            if trk.hits >= SURE_HITS and trk.last_seen >= t:
+            if trk.hits >= SURE_HITS and t - trk.last_seen <= OVERLAP_SEEN_S:
                 c = trk.at(t)
                 if math.hypot(x - c[0], y - c[1]) < trk.radius + r - self.overlap_m:
                     return True
@@ -247,7 +250,7 @@ class MoverTracks:
 
     def _one_per_object(self, tracks: list[Track], t: float) -> list[Track]:
         """``tracks`` less each new one (seen over fewer than ``SURE_HITS`` sweeps) that
-        is a part of a sure one this sweep saw (:meth:`_part_of`): one object's second
+        is a part of a sure one seen lately (:meth:`_part_of`): one object's second
         track, begun from a piece of its face."""
         out = []
         for k in tracks:
@@ -282,6 +285,8 @@ class Disc:
     #: more velocities it may have, each tried as the fan's (an object whose motion is
     #: not known yet, in a corridor's lane, may drive along the lane either way)
     also: tuple[tuple[float, float], ...] = ()
+    #: its velocity is assumed (its track is not known yet), not measured
+    assumed: bool = False
 
     def seen(self) -> Disc:
         """This disc without its ``extent``."""
