@@ -2267,11 +2267,11 @@ class RobotAgent:
         keep = self._escape_target
         if assumed < self._escape_assumed:
             # the way out was chosen while an object's motion was assumed (its track
-            # not known yet: taken to come at the robot); now that it is measured, the
-            # way out is chosen afresh (traced in process, warehouse6 seed 38: r4 kept
-            # fleeing south-west across the main aisle, chosen while the forklift was
-            # taken to come north at it, after its track showed it driving west along
-            # the aisle, and the forklift caught it there)
+            # not known yet: taken to come at the robot); now that it is measured (or
+            # the track is gone), the way out is chosen afresh (traced in process,
+            # warehouse6 seed 38: r4 kept fleeing south-west across the main aisle,
+            # chosen while the forklift was taken to come north at it, after its track
+            # showed it driving west along the aisle, and the forklift caught it there)
             keep = None
 
         def choose(free: Callable[[Array], npt.NDArray[np.bool_]]) -> Escape:

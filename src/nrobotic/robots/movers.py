@@ -184,9 +184,9 @@ class MoverTracks:
         self, memory_s: float = 1.0, gate_m: float = 6.0, gate_chi2: float = 16.0,
         accel_sigma: float = 2.0, initial_speed_sigma: float = 4.0, overlap_m: float = 0.5,
     ) -> None:
-        """``overlap_m``: a sighting or a track whose disc overlaps a track seen over
-        ``SURE_HITS`` sweeps by more than this (metres) is taken as a part of that
-        object (``inf``: never)."""
+        """``overlap_m``: a sighting or a new track whose disc overlaps by more than
+        this (metres) a track seen over ``SURE_HITS`` sweeps, the last within
+        ``OVERLAP_SEEN_S``, is taken as a part of that object (``inf``: never)."""
         self.overlap_m = overlap_m
         self.memory_s = memory_s
         self.gate_m = gate_m
