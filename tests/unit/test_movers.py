@@ -964,3 +964,32 @@ def test_an_escape_keeps_to_free_space_between_the_steps_of_its_rollout() -> Non
         d = np.linalg.norm(ticks[:, None, :] - posts[None], axis=2).min() - reach
         worst = min(worst, float(d))
     assert worst > -0.01
+
+
+def test_escape_when_every_way_touches_counts_how_deep_as_well_as_how_soon() -> None:
+    """Traced in an open-loop replay of a warehouse6 launch: the robot at the main
+    aisle's north edge, the forklift 4.7 m off coming along the aisle, another robot
+    behind in the aisle; every way out touches the forklift's disc (grown for what
+    nobody saw). The way out kept from before ran back across the aisle, 3.7 m deep
+    into the disc seen, and beat a stop along the edge, 0.8 m deep, for touching 0.1 s
+    later (with a metre of depth counting 0.05 s). A metre counts as much as a
+    second now: the robot keeps to the edge."""
+    p, v = np.array([57.2, 37.46]), np.array([-1.1, 1.6])
+    forklift = [Disc(61.9, 35.8, -2.7, 0.0, 4.58, 0.15, 1e9, True, 0.0, 1.8)]
+    behind = [Disc(47.3, 35.5, 1.5, 0.5, 1.0, 1.0, 2.0)]
+    back_across = np.array([56.07, 34.22])
+
+    def aisle(q: np.ndarray) -> np.ndarray:
+        return np.asarray((q[:, 1] >= 32.8) & (q[:, 1] <= 39.2)
+                          & (q[:, 0] >= 10) & (q[:, 0] <= 110))
+
+    def way_out(depth_s_per_m: float) -> Escape:
+        return escape(p, v, None, forklift, aisle, 0.8, 5.0, 2.0, 1.0, horizon_s=4.0,
+                      keep=back_across, robots=behind, depth_s_per_m=depth_s_per_m)
+
+    out = way_out(1.0)
+    assert out.target is not None and out.target[1] > 38.0  # along the north edge
+    assert out.gap > -3.0
+    old = way_out(0.05)
+    assert old.target is not None and np.allclose(old.target, back_across)
+    assert old.gap < out.gap - 2.0

@@ -419,6 +419,7 @@ def escape(
     dt: float = 0.1,
     keep: Array | None = None,
     keep_bonus: float = 0.5,
+    depth_s_per_m: float = 1.0,
     robots: list[Disc] | None = None,
     robot_gap: float = 0.2,
     discount: float = 0.0,
@@ -441,8 +442,9 @@ def escape(
     When every candidate is predicted to touch a disc, those that keep clear of the
     discs less their ``extent`` (the part of the object seen) come first, the larger
     that gap the better; when none does, the one whose first contact comes latest
-    wins, then the shallowest (:func:`gaps_and_contact`; ``keep_bonus`` then counts
-    as seconds of contact put off).
+    and shallowest wins (:func:`gaps_and_contact`): each metre of depth counts as
+    ``depth_s_per_m`` seconds of contact brought forward, and ``keep_bonus`` as
+    seconds put off.
     ``keep`` is the target chosen last time: it gets ``keep_bonus`` so that the
     robot sticks to one way out rather than dithering between two. ``prefer_end``
     (a callable taking ``(n, 2)`` points, returning which are good places to end up,
@@ -541,11 +543,17 @@ def escape(
     # a candidate predicted to touch ranks below every one that does not; of those,
     # the ones clear of what was seen of the objects first, the larger that gap the
     # better; then the later the first contact the better (there is time to see the
-    # object better), then the shallower the contact (a metre of it counts as 0.05 s)
+    # object better) and the shallower: a metre of depth counts as ``depth_s_per_m``
+    # seconds of contact brought forward. A graze of the disc grown for what is not
+    # sure may be no contact at all; a path through its middle is one. Traced in an
+    # open-loop replay of a warehouse6 launch (r5, the forklift 4 m off along the main
+    # aisle, the robot at its north edge): with a metre counting 0.05 s, a way back
+    # across the lane, 3.7 m deep into the disc seen, beat one along the edge 0.8 m
+    # deep for touching 0.1 s later, and the robot met the forklift
     extent = max((d.extent for d in discs), default=0.0)
     score = np.where(tier == 1, -50.0 + np.minimum(seen_gaps, extent) + 0.05 * cos, score)
     score = np.where(tier == 2, -100.0 + np.minimum(seen_contact, horizon_s)
-                     + 0.05 * np.maximum(seen_gaps, -10.0), score)
+                     + depth_s_per_m * np.maximum(seen_gaps, -10.0), score)
     if keep is not None:
         score[len(tg) - 1] += keep_bonus
     score = np.where(ok, score, -np.inf)
