@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -17,16 +16,13 @@ from nrobotic.keys import Keys
 from nrobotic.messages import Event, PathMsg, encode
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.recorder import Recorder, RecordingWriter, run_metadata
+from tests.unit.scripts import load_script
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "moving_objects.py"
 
 
 def _bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("moving_objects", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("moving_objects")
 
 
 def _robot(rid: str, moving: float, duration: float) -> dict[str, object]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import gzip
-import importlib.util
 import json
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import pytest
 from nrobotic.planner.scenario import parse_scenario
 from nrobotic.platform.recorder import Recorder, RecordingWriter, run_metadata
 from nrobotic.platform.simrun import FleetSim
+from tests.unit.scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "benchmarks" / "replay_robot.py"
@@ -30,11 +30,7 @@ SCENARIO = {
 
 
 def _tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("replay_robot", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("replay_robot")
 
 
 @pytest.fixture(scope="module")
