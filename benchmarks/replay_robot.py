@@ -42,26 +42,28 @@ LEAVES = ("pose", "path", "movers")
 
 def extract(mcap: Path, robot: str, until: float) -> dict[str, Any]:
     """The case of ``robot`` in the recording ``mcap``, messages up to ``until`` s."""
-    from nrobotic.platform.reader import decode_run, read_recording
-    from nrobotic.platform.recorder import META_SCENARIO
+    from nrobotic.keys import Keys
+    from nrobotic.platform.reader import read_recording
+    from nrobotic.platform.recorder import META_RUN, META_SCENARIO
 
     rec = read_recording(mcap)
-    run = decode_run(rec)
+    meta = rec.metadata.get(META_RUN, {})
     scn = rec.metadata.get(META_SCENARIO, {})
-    if run.epoch_ns is None or "json" not in scn:
+    if not meta.get("epoch_ns", "").isdigit() or "json" not in scn:
         raise SystemExit(f"{mcap}: the recording holds no run epoch or scenario to replay")
+    epoch_ns = int(meta["epoch_ns"])
+    keys = Keys(meta.get("fleet") or "default")
     own: list[dict[str, Any]] = []
     paths: list[dict[str, Any]] = []
     other: list[list[Any]] = []
     for m in rec.messages:
-        parts = m.channel.topic.split("/")
-        if len(parts) != 5 or parts[0] != "nrobotic" or parts[2] != "robots":
-            continue
-        who, leaf = parts[3], parts[4]
-        if leaf not in LEAVES:
+        topic = m.channel.topic
+        who = keys.robot_id_of(topic) if topic.startswith(f"{keys.prefix}/robots/") else None
+        leaf = topic.rsplit("/", 1)[-1]
+        if who is None or leaf not in LEAVES or topic != keys.robot(who, leaf):
             continue
         d = json.loads(bytes(m.data))
-        t = (int(d["stamp_ns"]) - run.epoch_ns) / 1e9
+        t = (int(d["stamp_ns"]) - epoch_ns) / 1e9
         if t > until:
             continue
         d["t"] = round(t, 6)
