@@ -1254,3 +1254,44 @@ def test_an_obstacle_new_on_the_map_across_the_path_ahead_is_planned_round() -> 
         assert a.plan_no == plans + 1
     finally:
         sim.close()
+
+
+def test_a_moving_object_inside_a_found_objects_outline_is_still_tracked() -> None:
+    """A found object's outline on the map lies over nothing (a moving object's returns
+    taken for a standing object's); a cart then drives through it past a standing
+    robot. The cart's returns are the map's there, yet they came into space the sonar
+    saw free: the robot keeps a track of the cart while the cart is inside the outline
+    (traced, crossing4: the robot tracked nothing until the cart was 3 m off, and met
+    it), and reports no object for it."""
+    from nrobotic.messages import ObstacleReport
+
+    outline = [(14.0, 12.0), (26.0, 12.0), (26.0, 18.5), (14.0, 18.5)]
+    scn = parse_scenario({
+        "name": "through", "bounds": [0, 0, 40, 30],
+        "dynamic_obstacles": [{"circle": {"center": [3, 16], "radius": 1.0},
+                               "waypoints": [[3, 16], [37, 16]], "speed": 2.0,
+                               "loop": False}],
+        "robots": [{"id": "r", "start": [20, 20.5], "radius": 0.5, "max_speed": 2.0}],
+        "missions": [],
+    })
+    sim = Sim(scn)
+    try:
+        (a,) = sim.agents
+        sim.bus.put(sim.keys.obstacle_reports, encode(ObstacleReport(
+            stamp_ns=sim.clock.now_ns(), robot_id="other", polygon=outline)))
+        (cart,) = GroundTruth.from_scenario(scn).dynamic
+        inside = Polygon(outline).buffer(-1.0)  # the cart's disc wholly in the outline
+        tracked, ticks = 0, 0
+        for _ in range(int(17.0 / DT)):
+            sim.step()
+            t = a.sim_s()
+            c = cart.shape_at(t).centroid
+            if not inside.contains(c) or not a.map_msg.obstacles:
+                continue
+            ticks += 1
+            tracked += any(math.dist(trk.at(t), (c.x, c.y)) < 1.5 for trk in a.tracks.tracks)
+        assert ticks > 50
+        assert tracked >= 0.8 * ticks, (tracked, ticks)
+        assert [o.id for o in a.map_msg.obstacles] == ["D1"]
+    finally:
+        sim.close()

@@ -1052,7 +1052,6 @@ class RobotAgent:
         new = ~(by_map | by_robots)
         new |= self._nearer_than_map(sweep, expect)
         fresh = hits.points[new]
-        lateral = hits.ranges[new] * np.tan(hits.half_angle[new])
         cones = Cones.from_sweep(sweep)
         # a sign of motion: the object behind a return came into space an earlier sweep
         # saw free, or one seen near it before has left (a static object's face never
@@ -1063,7 +1062,22 @@ class RobotAgent:
             fresh_hits, cones, t,
             lambda q: ~np.asarray(shapely.contains_xy(known, q[:, 0], q[:, 1]), dtype=bool),
         )
-        self.free_space.add(t, cones, fresh_hits)
+        # returns only a found object's outline explains are watched for motion too:
+        # an outline is an estimate, maybe of a moving object's returns, and a mover
+        # inside it gives returns the map explains (traced, crossing4: a robot took the
+        # cart crossing its line of sight 13 m off for a standing object; when the cart
+        # came back through that outline the robot tracked nothing until the cart was
+        # 3 m off, and met it). Those moving feed the tracker, not the estimator.
+        found = by_map & ~by_surveyed & ~by_robots & ~new
+        surveyed = self._surveyed()
+        found_moving = np.zeros(len(hits), dtype=bool)
+        if found.any():
+            found_moving[found] = self.free_space.moving(
+                hits.subset(found), cones, t,
+                lambda q: ~np.asarray(shapely.contains_xy(surveyed, q[:, 0], q[:, 1]),
+                                      dtype=bool),
+            )
+        self.free_space.add(t, cones, hits.subset(new | found))
         self._look_through_found(t, hits)
         # seen from where the robot has stood for a while, a static object's returns pile
         # up where they were: a return with no old one near it moves (an object crossing
@@ -1085,24 +1099,30 @@ class RobotAgent:
         # into the pallet). Those of a shelf are on the map already, and a wide cone's
         # return, placed on its axis, can lie well off the shelf's face.
         self._last_hits = hits.points[new | ~by_surveyed]
+        # the moving objects: this sweep's fresh returns, and those in found outlines
+        # that moved
+        pick = new | found_moving
+        lateral = hits.ranges * np.tan(hits.half_angle)
+        shows = np.zeros(len(hits), dtype=bool)
+        shows[new] = moving
+        shows |= found_moving
         covs = return_covariances(
-            hits.directions[new], hits.ranges[new], hits.sigma[new], hits.half_angle[new]
+            hits.directions[pick], hits.ranges[pick], hits.sigma[pick], hits.half_angle[pick]
         )
         # each group's disc is fitted to every sensor's reading (robots/movers.py)
-        hit_cone = Cones.of_hits(sweep)[new]
+        hit_cone = Cones.of_hits(sweep)[pick]
         viewer = self.position
 
         def refine(mask: npt.NDArray[np.bool_], c: Array) -> tuple[Array, Array, float] | None:
             return fit_disc(cones, np.unique(hit_cone[mask]), c, viewer)
 
-        self.movers = _clusters(fresh, 3.0, moving=~steady, min_moving=0.3, covs=covs,
-                                lateral=lateral, viewer=self.position, refine=refine)
+        self.movers = _clusters(hits.points[pick], 3.0, moving=shows[pick], min_moving=0.3,
+                                covs=covs, lateral=lateral[pick],
+                                viewer=self.position, refine=refine)
         self._track_movers(t)
         self._publish_movers(t)
-        shown_moving = np.zeros(len(hits), dtype=bool)
-        shown_moving[new] = moving
         self.estimator.add(hits, t, discs if discs else None, explained=by_map | by_robots,
-                           moving=shown_moving)
+                           moving=shows & new)
         return [e.geometry() for e in self.estimator.estimates(t)]
 
     def _look_through_found(self, t: float, hits: Hits) -> None:
