@@ -140,6 +140,8 @@ def replay(case: dict[str, Any], release: float, until: float, seed: int,
                     raise SystemExit(f"robot {rid}: no path recorded before {release} s")
                 agent._adopt(np.asarray(paths[-1]["points"], dtype=float), "replayed", 0.0,
                              "the path recorded before the release", agent.map_msg)
+                # on from where the robot is on it (the path may begin far behind)
+                agent.follower.rejoin(agent.robot.x, agent.robot.y)
                 released_at = [round(agent.robot.x, 3), round(agent.robot.y, 3)]
             sim.step()
             n += 1

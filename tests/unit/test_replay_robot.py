@@ -102,3 +102,17 @@ def test_bad_windows_and_sources_are_refused_with_a_reason(recording: Path,
         proc = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
                               text=True, timeout=120, check=False)
         assert proc.returncode != 0 and why in proc.stderr, proc.stderr
+
+
+def test_released_on_a_path_begun_far_behind_the_robot_goes_on_from_where_it_is(
+    recording: Path
+) -> None:
+    """The path recorded before the release may begin far behind the robot (made long
+    before): it goes on along the path from where it is, not back to the path's start."""
+    tool = _tool()
+    case = tool.load_case(recording, "r1", 7.0)
+    for p in case["paths"]:
+        p["points"] = [[12.0, 7.0], *p["points"]]  # a first leg, back to the start
+    out = tool.replay(case, release=5.0, until=6.0, seed=1)
+    x, _ = out["released_at"]
+    assert out["end"][0] > x + 0.5, out
