@@ -1295,3 +1295,47 @@ def test_a_moving_object_inside_a_found_objects_outline_is_still_tracked() -> No
         assert [o.id for o in a.map_msg.obstacles] == ["D1"]
     finally:
         sim.close()
+
+
+def test_a_hidden_object_far_ahead_is_driven_up_to_before_it_is_confirmed() -> None:
+    """Seen far off (by the sonar alone), a blocking object is driven up to, no faster
+    than a stop at the infrared sensors' reach, and confirmed from there; it is
+    reported, and the robot never touches it."""
+    scn = load_scenario(SCENARIOS / "fig10_unknown.json")
+    sim = Sim(scn)
+    try:
+        (a,) = sim.agents
+        reach = a.sensors.infrared.options.max_range
+        assert a.sensors.ultrasonic.options.max_range > reach + 1.0
+        hidden = Polygon(json.loads((SCENARIOS / "fig10_unknown.json").read_text())
+                         ["hidden_obstacles"][0]["polygon"])
+        at_report = None
+        for _ in range(int(200.0 / DT)):
+            sim.step()
+            reports = [e for e in sim.data.events.get("r1", []) if e.kind == "obstacle_reported"]
+            if reports:
+                at_report = Point(a.robot.x, a.robot.y)
+                break
+        assert at_report is not None
+        # stood within the infrared sensors' reach of the object as the sonar showed it
+        seen = Polygon(reports[0].detail["polygon"])
+        assert seen.distance(at_report) - a.radius <= reach + 0.5
+        assert hidden.distance(at_report) - a.radius > 0.2  # short of the object
+    finally:
+        sim.close()
+
+
+def test_a_cart_crossing_the_line_of_sight_far_off_is_not_confirmed_as_standing() -> None:
+    """The crossing4 launch's case (benchmarks/replays/crossing4_launch_r2_cart.json.gz):
+    released at 44.5 s, r2 brakes for an object on its path 13 m off, the cart driving
+    west across its line of sight within one sonar cone near the end of its range,
+    whose range hardly changes. Standing there 1 s, r2 confirmed it as a standing
+    object in every replay; driving up towards it, it sees the cart move on and
+    reports nothing."""
+    from tests.unit.scripts import load_script
+
+    tool = load_script("replay_robot")
+    case = tool.load_case(Path(__file__).resolve().parents[2] / "benchmarks" / "replays"
+                          / "crossing4_launch_r2_cart.json.gz", "r2", 58.0)
+    out = tool.replay(case, release=44.5, until=48.5, seed=1)
+    assert out["discovered"] == [], out["discovered"]

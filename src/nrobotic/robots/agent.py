@@ -151,6 +151,10 @@ class AgentOptions(BaseModel):
     confirm_s: float = Field(
         default=1.0, ge=0, description="time stood still before a blocking object is confirmed, s"
     )
+    confirm_near: bool = Field(
+        default=True, description="a blocking object farther than the infrared sensors reach "
+        "is driven up to (no faster than a stop at their reach) before it is confirmed",
+    )
     horizon_s: float = Field(
         default=3.0, gt=0, description="how far ahead other robots' paths are considered, s"
     )
@@ -1483,6 +1487,11 @@ class RobotAgent:
             if self.blocked_since is None:
                 self.blocked_since = t
                 self.state = "blocked"
+            near_at = self._confirm_from(blocker, discs)
+            if near_at is not None:
+                self.still_since = None
+                return self._capped(self.follower.command(self.robot, dt),
+                                    near_at if stop_at is None else min(stop_at, near_at))
             if self.robot.speed >= 0.02:
                 self.still_since = None
             elif self.still_since is None:
@@ -1658,6 +1667,33 @@ class RobotAgent:
         cap = self.path_speed_cap(stop_at)
         n = float(np.linalg.norm(cmd))
         return cmd * (cap / n) if n > cap else cmd
+
+    def _confirm_from(self, blocker: Polygon, discs: list[Disc]) -> float | None:
+        """How far along the path to drive on towards ``blocker`` before standing to
+        confirm it (metres), or None to stand here: where the path first comes within the
+        infrared sensors' reach of it (from the robot's rim), if that is more than 0.3 m
+        on, the latest sweep shows it steady, off the moving objects, and no other robot
+        is to be held for. Far off, only the sonar sees it, a
+        cone's return lies somewhere on an arc metres wide, and an object crossing that
+        arc keeps its range: traced, crossing4, a robot stood 13 m short of the cart
+        crossing its line of sight and confirmed it as a standing object. Near, the
+        narrow beams see it, the arcs are short, and what moves has moved on."""
+        if not self.opts.confirm_near:
+            return None
+        reach = self.radius + self.sensors.infrared.options.max_range  # from the centre
+        if blocker.distance(Point(self.robot.x, self.robot.y)) <= reach + 0.3:
+            return None
+        ahead = self.ahead(self.sensors.max_range + self.radius)
+        if ahead is None:
+            return None
+        at = _first_along(ahead, [blocker], within=reach)
+        if at is None or at <= 0.3:
+            return None
+        if self._fresh_support(blocker) == "moving" or self._on_a_mover(blocker, discs):
+            return None
+        if self.robot_conflict() is not None:
+            return None  # another robot ahead: stand, as for any blocking object
+        return at
 
     def _fresh_support(self, poly: Polygon) -> str:
         """What the latest sweep says of ``poly``: "static", "moving" or "gone"."""
