@@ -1325,6 +1325,34 @@ def test_a_hidden_object_far_ahead_is_driven_up_to_before_it_is_confirmed() -> N
         sim.close()
 
 
+def test_a_robot_off_its_path_stands_to_confirm_a_far_object_where_it_is() -> None:
+    """Off its path (braking from speed, it slid on), a robot does not drive up to a far
+    object before confirming it: the way back to the path is not planned (traced,
+    warehouse6 seed 13: a robot 1.2 m past the start of its new path drove back to it
+    across a shelf's corner)."""
+    sim = Sim(load_scenario(SCENARIOS / "fig10_unknown.json"))
+    try:
+        (a,) = sim.agents
+        blocker = None
+        for _ in range(int(200.0 / DT)):
+            sim.step()
+            b = a.blocking_object(a._objects) if a.path is not None else None
+            if b is not None and a._confirm_from(b, []) is not None:
+                blocker = b
+                break
+        assert blocker is not None, "the robot drove up to the far object"
+        path = LineString(a.path)
+        here = np.array([a.robot.x, a.robot.y])
+        on = path.interpolate(path.project(Point(*here)))
+        u = np.array(path.interpolate(path.project(on) + 1.0).coords[0]) - np.array(on.coords[0])
+        side = np.array([-u[1], u[0]]) / np.linalg.norm(u)
+        for off, drives in ((0.2, True), (0.5, False)):
+            a.robot.x, a.robot.y = (np.array(on.coords[0]) + off * side).tolist()
+            assert (a._confirm_from(blocker, []) is not None) is drives, off
+    finally:
+        sim.close()
+
+
 def test_a_cart_crossing_the_line_of_sight_far_off_is_not_confirmed_as_standing() -> None:
     """The crossing4 launch's case (benchmarks/replays/crossing4_launch_r2_cart.json.gz):
     released at 44.5 s, r2 brakes for an object on its path 13 m off, the cart driving

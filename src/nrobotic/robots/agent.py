@@ -1672,19 +1672,25 @@ class RobotAgent:
         """How far along the path to drive on towards ``blocker`` before standing to
         confirm it (metres), or None to stand here: where the path first comes within the
         infrared sensors' reach of it (from the robot's rim), if that is more than 0.3 m
-        on, the latest sweep shows it steady, off the moving objects, and no other robot
-        is to be held for. Far off, only the sonar sees it, a
-        cone's return lies somewhere on an arc metres wide, and an object crossing that
-        arc keeps its range: traced, crossing4, a robot stood 13 m short of the cart
-        crossing its line of sight and confirmed it as a standing object. Near, the
-        narrow beams see it, the arcs are short, and what moves has moved on."""
+        on, the robot is on its path (within 0.3 m), the latest sweep shows the object
+        steady, off the moving objects, and no other robot is to be held for. Far off,
+        only the sonar sees it, a cone's return lies somewhere on an arc metres wide, and
+        an object crossing that arc keeps its range: traced, crossing4, a robot stood
+        13 m short of the cart crossing its line of sight and confirmed it as a standing
+        object. Near, the narrow beams see it, the arcs are short, and what moves has
+        moved on."""
         if not self.opts.confirm_near:
             return None
         reach = self.radius + self.sensors.infrared.options.max_range  # from the centre
         if blocker.distance(Point(self.robot.x, self.robot.y)) <= reach + 0.3:
             return None
         ahead = self.ahead(self.sensors.max_range + self.radius)
-        if ahead is None:
+        if ahead is None or self.path is None:
+            return None
+        if LineString(self.path).distance(Point(self.robot.x, self.robot.y)) > 0.3:
+            # off the path (braking from speed, it slid on): the way back to it is not
+            # planned (traced, warehouse6 seed 13: a robot that slid 1.2 m past the
+            # start of its new path drove back to it across a shelf's corner)
             return None
         at = _first_along(ahead, [blocker], within=reach)
         if at is None or at <= 0.3:
