@@ -1081,7 +1081,11 @@ class RobotAgent:
                 lambda q: ~np.asarray(shapely.contains_xy(surveyed, q[:, 0], q[:, 1]),
                                       dtype=bool),
             )
-        self.free_space.add(t, cones, hits.subset(new | found))
+        # what the sweeps saw, for the sign that an object seen before has left: the
+        # fresh returns only (those of found outlines, stored too, showed a pallet's
+        # face leaving between the samples of an old arc: in process, warehouse6
+        # seed 77, a one-hit phantom track on pallet2 sent a robot against a shelf)
+        self.free_space.add(t, cones, fresh_hits)
         self._look_through_found(t, hits)
         # seen from where the robot has stood for a while, a static object's returns pile
         # up where they were: a return with no old one near it moves (an object crossing
